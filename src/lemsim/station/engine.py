@@ -397,11 +397,11 @@ class Engine:
                 continue
             rate = RATES[self.rate]
             if anchor_wall is None or rate != getattr(self, "_anchor_rate", None):
-                anchor_wall, anchor_sim, self._anchor_rate = time.perf_counter(), self.sim_time_s, rate
+                anchor_wall, anchor_sim, self._anchor_rate = time.perf_counter(), self.flown_time_s, rate
             self._chunk()
             if self.mode != "run" or math.isinf(rate):
                 continue
-            due = anchor_wall + (self.sim_time_s - anchor_sim) / rate
+            due = anchor_wall + (self.flown_time_s - anchor_sim) / rate
             now = time.perf_counter()
             late = now - due
             self.late_ms.append(max(late, 0.0) * 1e3)
@@ -409,7 +409,7 @@ class Engine:
                 self.late_chunks += 1
             if late > self.max_lag_s:
                 self.resyncs += 1
-                anchor_wall, anchor_sim = now, self.sim_time_s
+                anchor_wall, anchor_sim = now, self.flown_time_s
             while self.mode == "run" and (left := due - time.perf_counter()) > 0:
                 self._apply_commands(block_s=left)
                 if RATES[self.rate] != rate:
@@ -417,8 +417,16 @@ class Engine:
         self._close_segment("shutdown")
 
     @property
-    def sim_time_s(self) -> float:
+    def flown_time_s(self) -> float:
+        """Simulated time flown: base frames × dt. The clock pacing follows, and the one that
+        ``run.duration_s`` counts (a mission's skipped surface stay is not flown)."""
         return self._frame * self.dt_s
+
+    @property
+    def sim_time_s(self) -> float:
+        """The simulation clock (telemetry ``time_s``): flown time plus the time skipped so far
+        (``sim/mission.py``: ``frame · dt + time_offset_s``)."""
+        return self._frame * self.dt_s + self._offset_s
 
     @property
     def state(self):
@@ -428,6 +436,7 @@ class Engine:
     def state(self, s) -> None:
         self._state = s
         self._frame = int(s.frame)
+        self._offset_s = 0.0 if s.mission is None else float(s.mission.time_offset_s)
 
     def _chunk(self) -> None:
         if self.segment is None and self.out_dir is not None:
@@ -451,6 +460,11 @@ class Engine:
         was_landed = bool(self.latest["values"]["true.landed"] > 0.5)
         self._state = state                                         # no sync: the frame is in the record
         self._frame = frame = int(rec["frame"][-1])
+        offset, skipped = float(rec["time_s"][-1]) - frame * self.dt_s, self._offset_s
+        self._offset_s = offset
+        if offset - skipped > 0.5 * self.dt_s:                      # a mission's surface stay skipped
+            self.log_event("time skip", f"surface stay skipped: the clock moved on by {offset - skipped:,.0f} s "
+                                        f"to t = {self.sim_time_s:,.2f} s")
         if self.segment is not None and frame % self.frames_per_record == 0:
             self.segment.record(rec)
         self._publish(rec)
@@ -458,9 +472,10 @@ class Engine:
         if not was_landed and rec["true.landed"][0] > 0.5:
             td = self.touchdown()
             self.log_event("touchdown", "touchdown: " + ", ".join(f"{k} {v:.2f}" for k, v in td.items()))
-            self.mode = "freeze"
-            self._end_segment("touchdown")
-        elif self.sim_time_s >= self.scn.run.duration_s - 1e-9:
+            if self.built.config.stop_on_touchdown:          # a mission flies on after the landing
+                self.mode = "freeze"
+                self._end_segment("touchdown")
+        elif self.flown_time_s >= self.scn.run.duration_s - 1e-9:
             self.log_event("end", f"end time {self.scn.run.duration_s:g} s reached; frozen")
             self.mode = "freeze"
             self._end_segment("end time")
@@ -585,7 +600,7 @@ class Engine:
     def cmd_run(self, rate: str | None = None) -> dict:
         if rate is not None:
             self.cmd_rate(rate)
-        if self.sim_time_s >= self.scn.run.duration_s - 1e-9:
+        if self.flown_time_s >= self.scn.run.duration_s - 1e-9:
             raise CommandError("the scenario's end time is reached; reset or restore first")
         if self.mode != "run":
             self.mode = "run"
@@ -786,7 +801,8 @@ class Engine:
         landed = bool(self.latest and self.latest["values"].get("true.landed", 0.0) > 0.5)
         return {
             "mode": self.mode, "scenario": self.scn.name, "description": self.scn.description,
-            "sim_time_s": self.sim_time_s, "frame": self._frame, "duration_s": self.scn.run.duration_s,
+            "sim_time_s": self.sim_time_s, "flown_time_s": self.flown_time_s, "frame": self._frame,
+            "duration_s": self.scn.run.duration_s,
             "rate": self.rate, "base_rate_hz": self.scn.run.base_rate_hz, "chunk_s": self.chunk_s,
             "frames_per_chunk": self.frames_per_chunk, "chunks": self.chunks,
             "frame_time_p50_ms": pct(ft, 50), "frame_time_p99_ms": pct(ft, 99),
