@@ -9,7 +9,7 @@ landings in ≤ 5 min on one H100. Run (the small settings first; 10,000 is long
 
   .venv/bin/python benchmarks/bench_montecarlo.py                          # single + batch 100
   .venv/bin/python benchmarks/bench_montecarlo.py --batches 100 1000 10000 --e2e-runs 10000
-  .venv/bin/python benchmarks/bench_montecarlo.py --batches --sensitivity 30
+  .venv/bin/python benchmarks/bench_montecarlo.py --batches --sensitivity 1 10 30
   .venv/bin/python benchmarks/bench_montecarlo.py --no-cache               # true compile times
   .venv/bin/python benchmarks/bench_montecarlo.py --gpu-batch 100000       # default when JAX sees a GPU
 
@@ -111,8 +111,9 @@ def end_to_end(scenario: str, runs: int, batch_size: int | None) -> None:
         print(res.stdout[-2000:], res.stderr[-2000:])
 
 
-def sensitivity(built, k: int, one_run_s: float) -> None:
-    """A K-parameter sensitivity (forward mode through the whole run) against one run."""
+def sensitivity(built, k: int, one_run_s: float, repeat: int = 1) -> None:
+    """A K-parameter sensitivity (forward mode through the whole run) against one run: the
+    first call (compile or cache load, and the run), then ``repeat`` timed calls."""
     from lemsim.analysis import sensitivity as sens
     from lemsim.sim.scenario import ScenarioError
 
@@ -129,11 +130,15 @@ def sensitivity(built, k: int, one_run_s: float) -> None:
     t = time.perf_counter()
     sens.sensitivity(built, spec)
     first = time.perf_counter() - t
-    t = time.perf_counter()
-    res = sens.sensitivity(built, spec)
-    w = time.perf_counter() - t
-    print(f"sensitivity, {len(names)} parameters: first call (compile or cache load) {first:.1f} s; after "
-          f"{w:.2f} s = {w / one_run_s:.1f}x one run ({one_run_s:.3f} s); end reason {res.end_reason}")
+    walls = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        res = sens.sensitivity(built, spec)
+        walls.append(time.perf_counter() - t)
+    w = min(walls)
+    print(f"sensitivity, {len(names):2d} parameters: first call {first:.1f} s, of which compile or cache load "
+          f"≈ {first - w:.1f} s (first − timed); after {w:.2f} s (best of {repeat}) = {w / one_run_s:.1f}x one run "
+          f"({one_run_s:.3f} s); end reason {res.end_reason}")
 
 
 def main() -> None:
@@ -144,7 +149,8 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1, help="timed batches per size after the first")
     ap.add_argument("--e2e-runs", type=int, default=0, help="lemsim montecarlo --runs N end to end (0: skip)")
     ap.add_argument("--e2e-batch", type=int, default=None, help="its --batch (default: lemsim's)")
-    ap.add_argument("--sensitivity", type=int, default=0, help="a K-parameter sensitivity (0: skip; issue: 30)")
+    ap.add_argument("--sensitivity", type=int, nargs="*", default=[],
+                    help="K-parameter sensitivities, one per K (e.g. 1 10 30; the issue's aim is for 30)")
     ap.add_argument("--gpu-batch", type=int, default=None,
                     help="one batch of this size when JAX sees a GPU (default 100,000 there; 0: skip)")
     ap.add_argument("--no-cache", action="store_true", help="disable the persistent compilation cache")
@@ -179,7 +185,8 @@ def main() -> None:
     if args.sensitivity:
         if one is None:
             one = single(built)
-        sensitivity(built, args.sensitivity, one)
+        for k in args.sensitivity:
+            sensitivity(built, k, one, args.repeat)
     la = _load()
     print(f"load average at the end {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}")
 

@@ -162,6 +162,9 @@ def main() -> None:
     ap.add_argument("--scenario", default="descent", help="built-in scenario or TOML file")
     ap.add_argument("--frames", type=int, default=200, help="base frames per record (the counted loop)")
     ap.add_argument("--batch", type=int, default=0, help="count the vmapped chunk of a batch this size")
+    ap.add_argument("--jvp", type=int, default=0,
+                    help="count the sensitivity's jvp chunk (analysis.sensitivity) for this many directions "
+                         "(the first K of bench_montecarlo.SENSITIVITY_CANDIDATES)")
     ap.add_argument("--event-rows", type=int, default=0,
                     help="add this many timed event rows (RCS jets off, as bench_events.py) and two "
                          "conditional ones to the scenario")
@@ -195,7 +198,9 @@ def main() -> None:
     built = scenario.build(scn)
     p, s = built.params, built.state
     t0 = time.perf_counter()
-    if args.batch:
+    if args.jvp:
+        compiled = _jvp_compiled(built, args.jvp, args.frames)
+    elif args.batch:
         n = args.batch
         pb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), p)
         sb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), s)
@@ -210,11 +215,44 @@ def main() -> None:
         with open(args.hlo, "w") as f:
             f.write(text)
     what = f"batch {args.batch}" if args.batch else "single run"
+    if args.jvp:
+        what = f"sensitivity jvp chunk, {args.jvp} directions"
     if args.event_rows:
         what += f", {args.event_rows} + 2 event rows"
     print(f"thunks of one frame — scenario {args.scenario}, {what}, chunk_function({args.frames}, 1), "
           f"jax {jax.__version__} (lower + compile {tc:.1f} s)")
     print_table(*frame_table(text, args.frames))
+
+
+def _jvp_compiled(built, k: int, frames: int):
+    """The compiled jvp chunk of ``lemsim sensitivity`` (one record of ``frames`` frames) for the
+    first ``k`` variables of the Monte Carlo benchmark's candidates."""
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from bench_montecarlo import SENSITIVITY_CANDIDATES
+
+    from lemsim.analysis import sensitivity as sens
+    from lemsim.sim.scenario import ScenarioError
+
+    p, s = built.params, built.state
+    wrt = []
+    for c in SENSITIVITY_CANDIDATES:
+        try:
+            wrt += sens.parse_wrt(c, p, s)
+        except ScenarioError:
+            continue
+    wrt = wrt[:k]
+    pf, pi, p_def, p_mask = sens._split(p)
+    sf, si, s_def, s_mask = sens._split(s)
+    p_diff = tuple(path in {w.leaf for w in wrt if w.table == "params"} for path in sens._float_paths(p))
+    s_diff0 = tuple(path in {w.leaf for w in wrt if w.table == "state"} for path in sens._float_paths(s))
+    s_diff = sens._nonzero_state(p_def, p_mask, s_def, s_mask, p_diff, s_diff0, pf, pi, sf, si)
+    print(f"tangents on {sum(p_diff)} of {len(p_diff)} float parameter leaves, {sum(s_diff)} of {len(s_diff)} "
+          "float state leaves")
+    fn = sens._jvp_chunk_fn(frames, 1, p_def, p_mask, s_def, s_mask, p_diff, s_diff)
+    return fn.lower(pf, pi, sf, si, sens._pick(sens._tangents(p, wrt, "params"), p_diff),
+                    sens._pick(sens._tangents(s, wrt, "state"), s_diff)).compile()
 
 
 def print_table(ops, conds) -> None:

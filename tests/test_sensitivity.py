@@ -73,3 +73,60 @@ def test_an_unknown_variable_is_refused_with_the_nearest_names():
         sens.parse_wrt("propulsion.dps_lag", built.params, built.state)
     assert [w.name for w in sens.parse_wrt("state.lem.velocity_mps", built.params, built.state)] == \
         [f"state.lem.velocity_mps[{k}]" for k in range(3)]
+
+
+def _jax_nonzero(f, args, nz_in):
+    """Which outputs of ``f`` JAX's own jvp gives a non-zero tangent when only the ``nz_in``
+    inputs have one (the others closed over): a zero tangent is instantiated as a literal or a
+    broadcast of the literal 0."""
+    import jax
+    from jax.extend.core import Literal
+
+    diff = [a for a, m in zip(args, nz_in) if m]
+
+    def tangent(*t):
+        def g(*d):
+            it = iter(d)
+            return f(*[next(it) if m else a for a, m in zip(args, nz_in)])
+        return jax.jvp(g, tuple(diff), t)[1]
+
+    jaxpr = jax.make_jaxpr(tangent)(*diff).jaxpr
+    out = []
+    for v in jaxpr.outvars:
+        if isinstance(v, Literal):
+            out.append(False)
+            continue
+        eqn = next(e for e in jaxpr.eqns if v in e.outvars)
+        out.append(not (eqn.primitive.name == "broadcast_in_dim" and isinstance(eqn.invars[0], Literal)))
+    return out
+
+
+def test_dependence_follows_jax_symbolic_zeros_through_control_flow():
+    """``_dependence`` (which state leaves carry tangents) against JAX's own symbolic zeros on
+    a function with a cond, a scan and a while loop whose carries couple one way, a floor and a
+    comparison (no derivative) and a call."""
+    import jax
+    import jax.numpy as jnp
+
+    def f(a, b, c, d):
+        k = jnp.floor(a)                                      # no derivative
+        flag = (b > 0.0).astype(jnp.float64)                  # no derivative
+        e = jax.lax.cond(c > 0.0, lambda x: x[0] * 2.0, lambda x: x[1] + 0.0 * x[0], (b, c))  # both
+        (u, w, z), _ = jax.lax.scan(lambda q, _: ((q[0] + 1.0, q[1] + q[0], q[2] + q[1]), None), (d, 0.0, 0.0),
+                                    None, length=3)
+        v = jax.lax.while_loop(lambda x: x[1] < 3, lambda x: (x[0] * a, x[1] + 1), (1.0, 0))[0]
+        g = jax.jit(lambda x: jnp.sin(x) * k)(c)
+        return k, flag, e, u, w, z, v, g, flag * d
+
+    args = tuple(jnp.asarray(x) for x in (1.5, 2.0, 3.0, 4.0))
+    jaxpr = jax.make_jaxpr(f)(*args).jaxpr
+    for nz_in in ([True, False, False, False], [False, True, False, False], [False, False, True, False],
+                  [False, False, False, True], [True, True, True, True]):
+        got = sens._dependence(jaxpr, list(nz_in))
+        assert got == _jax_nonzero(f, args, nz_in), nz_in
+    # by hand: only d reaches u, w and z (z two carry hops away: the scan's fixed point), only a
+    # reaches v
+    assert sens._dependence(jaxpr, [False, False, False, True]) == [False, False, False, True, True, True, False,
+                                                                     False, True]
+    assert sens._dependence(jaxpr, [True, False, False, False]) == [False, False, False, False, False, False, True,
+                                                                     False, False]

@@ -116,9 +116,7 @@ def _merge(treedef, mask, floats, ints):
 
 def _tangents(tree, wrt: list[Wrt], table: str):
     """Tangent basis (K, leaf...) for the float leaves of ``tree``: 1 at each variable of ``table``."""
-    from lemsim.analysis.montecarlo import _dotted
-
-    paths = [_dotted(kp) for kp, x in jax.tree_util.tree_flatten_with_path(tree)[0] if _is_float(x)]
+    paths = _float_paths(tree)
     floats = [x for x in jax.tree_util.tree_leaves(tree) if _is_float(x)]
     out = []
     for path, x in zip(paths, floats):
@@ -131,6 +129,110 @@ def _tangents(tree, wrt: list[Wrt], table: str):
                     t[j, w.element] = 1.0
         out.append(jnp.asarray(t))
     return out
+
+
+def _float_paths(tree) -> list[str]:
+    from lemsim.analysis.montecarlo import _dotted
+
+    return [_dotted(kp) for kp, x in jax.tree_util.tree_flatten_with_path(tree)[0] if _is_float(x)]
+
+
+def _pick(xs, mask, keep=True):
+    return [x for x, m in zip(xs, mask) if m == keep]
+
+
+def _unpick(mask, picked, rest):
+    pi, ri = iter(picked), iter(rest)
+    return [next(pi) if m else next(ri) for m in mask]
+
+
+#: primitives whose derivative is 0 (JAX's jvp rules): their outputs carry no tangent
+_ZERO_DERIVATIVE = frozenset({"stop_gradient", "floor", "ceil", "round", "sign"})
+
+
+def _carries_tangent(var) -> bool:
+    return jnp.issubdtype(var.aval.dtype, jnp.inexact)
+
+
+def _dependence(jaxpr, nz_in: list[bool]) -> list[bool]:
+    """Which outputs of ``jaxpr`` (a ``Jaxpr``) can have a non-zero tangent when the inputs
+    ``nz_in`` do: forward dependence through the float values, as JAX's symbolic zeros follow
+    it (integer and boolean values carry none; floor, sign … cut it). ``cond`` is followed per
+    branch, ``scan`` / ``while`` to the fixed point of their carry, calls into their body; any
+    other primitive (custom rules included) makes every float output depend on every input."""
+    from jax.extend.core import Literal
+
+    nz = {v: f for v, f in zip(jaxpr.invars, nz_in)}
+
+    def get(v):
+        return False if isinstance(v, Literal) else nz.get(v, False)
+
+    for eqn in jaxpr.eqns:
+        ins = [get(v) for v in eqn.invars]
+        name, prm = eqn.primitive.name, eqn.params
+        if not any(ins) or name in _ZERO_DERIVATIVE:
+            outs = [False] * len(eqn.outvars)
+        elif name == "cond":
+            outs = [any(o) for o in zip(*[_dependence(br.jaxpr, ins[1:]) for br in prm["branches"]])]
+        elif name == "scan":
+            nc, nk = prm["num_consts"], prm["num_carry"]
+            carry = ins[nc:nc + nk]
+            while True:
+                out = _dependence(prm["jaxpr"].jaxpr, ins[:nc] + carry + ins[nc + nk:])
+                new = [a or b for a, b in zip(carry, out[:nk])]
+                if new == carry:
+                    break
+                carry = new
+            outs = carry + out[nk:]
+        elif name == "while":
+            cn, bn = prm["cond_nconsts"], prm["body_nconsts"]
+            carry = ins[cn + bn:]
+            while True:
+                out = _dependence(prm["body_jaxpr"].jaxpr, ins[cn:cn + bn] + carry)
+                new = [a or b for a, b in zip(carry, out)]
+                if new == carry:
+                    break
+                carry = new
+            outs = carry
+        elif name in ("jit", "pjit", "closed_call", "core_call"):
+            inner = prm.get("jaxpr", prm.get("call_jaxpr"))
+            outs = _dependence(getattr(inner, "jaxpr", inner), ins)
+        else:
+            outs = [True] * len(eqn.outvars)
+        for v, o in zip(eqn.outvars, outs):
+            nz[v] = bool(o) and _carries_tangent(v)
+    return [get(v) and _carries_tangent(v) for v in jaxpr.outvars]
+
+
+_STATE_CLOSURE: dict = {}
+
+
+def _nonzero_state(p_def, p_mask, s_def, s_mask, p_diff, s_diff0, pf, pi, sf, si) -> tuple[bool, ...]:
+    """The float state leaves whose tangent can be non-zero in a run differentiated w.r.t. the
+    parameter leaves ``p_diff`` and the initial-state leaves ``s_diff0`` (masks over the float
+    leaves): the smallest set that contains ``s_diff0`` and is closed under one frame
+    (``_dependence`` on the step's jaxpr). A leaf outside it depends on none of the variables:
+    its tangent is exactly 0 all run. Depends only on the trees' structure; cached."""
+    from lemsim.sim.step import step
+
+    key = (p_def, p_mask, s_def, s_mask, p_diff, s_diff0)
+    if key in _STATE_CLOSURE:
+        return _STATE_CLOSURE[key]
+    jkey = (p_def, p_mask, s_def, s_mask)
+    if jkey not in _STATE_CLOSURE:
+        u = Inputs.none()
+        _STATE_CLOSURE[jkey] = jax.make_jaxpr(
+            lambda a, b: _split(step(_merge(p_def, p_mask, a, pi), _merge(s_def, s_mask, b, si), u))[0])(pf, sf)
+    jaxpr = _STATE_CLOSURE[jkey].jaxpr
+    s_diff = list(s_diff0)
+    while True:
+        out = _dependence(jaxpr, list(p_diff) + s_diff)
+        new = [a or b for a, b in zip(s_diff, out)]
+        if new == s_diff:
+            break
+        s_diff = new
+    _STATE_CLOSURE[key] = tuple(s_diff)
+    return _STATE_CLOSURE[key]
 
 
 def figures(p, s, tel_last: dict, has_lgc: bool) -> jnp.ndarray:
@@ -195,9 +297,16 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
     wrt = parse_wrt(wrt_spec, p, s)
     pf, pi, p_def, p_mask = _split(p)
     sf, si, s_def, s_mask = _split(s)
-    tp = _tangents(p, wrt, "params")
-    ts = _tangents(s, wrt, "state")
-    jvp_chunk = _jvp_chunk_fn(cfg.frames_per_record, cfg.records_per_chunk, p_def, p_mask, s_def, s_mask)
+    # only the variables' own parameter leaves and the state leaves that can depend on them carry
+    # tangents: every other tangent is exactly 0 all run (dense zeros would be pushed through
+    # every frame for nothing: dt, the Moon's rotation, the gains …)
+    p_diff = tuple(path in {w.leaf for w in wrt if w.table == "params"} for path in _float_paths(p))
+    s_diff0 = tuple(path in {w.leaf for w in wrt if w.table == "state"} for path in _float_paths(s))
+    s_diff = _nonzero_state(p_def, p_mask, s_def, s_mask, p_diff, s_diff0, pf, pi, sf, si)
+    tp = _pick(_tangents(p, wrt, "params"), p_diff)
+    ts = _pick(_tangents(s, wrt, "state"), s_diff)
+    jvp_chunk = _jvp_chunk_fn(cfg.frames_per_record, cfg.records_per_chunk, p_def, p_mask, s_def, s_mask,
+                              p_diff, s_diff)
     record_dt = cfg.frames_per_record * float(p.dt_s)
     end_record = int(round(cfg.duration_s / record_dt))
     done = 0
@@ -236,12 +345,15 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
     last = {"dps.propellant_kg": tel["dps.propellant_kg"][k]}
     last_tan = {"dps.propellant_kg": tel_tan["dps.propellant_kg"][:, k]}
     has_lgc = p.lgc is not None and s.lgc is not None and float(p.lgc.program) < 0.5
+    pd, pc = _pick(pf, p_diff), _pick(pf, p_diff, False)
+    sd, sc = _pick(sf, s_diff), _pick(sf, s_diff, False)
 
-    def fig(pf_, sf_, lt):
-        return figures(_merge(p_def, p_mask, pf_, pi), _merge(s_def, s_mask, sf_, si), lt, has_lgc)
+    def fig(pd_, sd_, lt):
+        return figures(_merge(p_def, p_mask, _unpick(p_diff, pd_, pc), pi),
+                       _merge(s_def, s_mask, _unpick(s_diff, sd_, sc), si), lt, has_lgc)
 
     def one(tp_k, ts_k, lt_k):
-        return jax.jvp(fig, (pf, sf, last), (tp_k, ts_k, lt_k))
+        return jax.jvp(fig, (pd, sd, last), (tp_k, ts_k, lt_k))
 
     vals, jac = jax.jit(jax.vmap(one, in_axes=(0, 0, 0), out_axes=(None, 0)))(tp, ts, last_tan)
     vals, jac = np.array(vals), np.array(jac).T
@@ -289,22 +401,28 @@ def end_check_chunk(frames_per_record: int, records_per_chunk: int):
 
 
 @functools.lru_cache(maxsize=8)
-def _jvp_chunk_fn(frames_per_record: int, records_per_chunk: int, p_def, p_mask, s_def, s_mask):
+def _jvp_chunk_fn(frames_per_record: int, records_per_chunk: int, p_def, p_mask, s_def, s_mask, p_diff, s_diff):
     """jit(p floats, p ints, s floats, s ints, K param tangents, K state tangents) ->
-    (s floats, s ints, float telemetry), (K s-float tangents, K telemetry tangents): the chunk
-    pushed forward along every direction at once."""
+    (s floats, float telemetry), (K s-float tangents, K propellant tangents), (s ints, integer
+    telemetry): the chunk pushed forward along every direction at once. Tangents only for the
+    float leaves ``p_diff`` / ``s_diff`` select (``_nonzero_state``); the others are constants."""
     fn = end_check_chunk(frames_per_record, records_per_chunk)
 
-    def f(pf, pi, sf, si):
-        st, tel = fn(_merge(p_def, p_mask, pf, pi), _merge(s_def, s_mask, sf, si))
+    def f(pd, pc, pi, sd, sc, si):
+        st, tel = fn(_merge(p_def, p_mask, _unpick(p_diff, pd, pc), pi),
+                     _merge(s_def, s_mask, _unpick(s_diff, sd, sc), si))
         floats, ints, _, _ = _split(st)
-        tel_f = {k: v for k, v in tel.items() if _is_float(v)}
+        tel_f = {k: v for k, v in tel.items() if _is_float(v) and k != "dps.propellant_kg"}
         tel_i = {k: v for k, v in tel.items() if not _is_float(v)}
-        return (floats, tel_f), (ints, tel_i)
+        return ((_pick(floats, s_diff), {"dps.propellant_kg": tel["dps.propellant_kg"]}),
+                (ints, tel_i, _pick(floats, s_diff, False), tel_f))
 
     def one(pf, pi, sf, si, tp_k, ts_k):
-        primal, tangent, aux = jax.jvp(lambda a, b: f(a, pi, b, si), (pf, sf), (tp_k, ts_k), has_aux=True)
-        return primal, tangent, aux
+        pd, pc = _pick(pf, p_diff), _pick(pf, p_diff, False)
+        sd, sc = _pick(sf, s_diff), _pick(sf, s_diff, False)
+        (sd1, tel_d), tangent, (si1, tel_i, sc1, tel_f) = jax.jvp(
+            lambda a, b: f(a, pc, pi, b, sc, si), (pd, sd), (tp_k, ts_k), has_aux=True)
+        return (_unpick(s_diff, sd1, sc1), {**tel_f, **tel_d}), tangent, (si1, tel_i)
 
     return jax.jit(jax.vmap(one, in_axes=(None, None, None, None, 0, 0), out_axes=(None, 0, None)))
 
