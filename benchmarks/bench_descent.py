@@ -16,6 +16,7 @@ def main() -> None:
     ap.add_argument("--batches", type=int, nargs="*", default=[100])
     ap.add_argument("--scenario", default="descent", help="built-in scenario (descent, descent-flown)")
     ap.add_argument("--repeats", type=int, default=1, help="runs of each compiled batch (the fastest is printed)")
+    ap.add_argument("--no-single", action="store_true", help="skip the single landing (batches only)")
     args = ap.parse_args()
 
     import jax
@@ -32,20 +33,22 @@ def main() -> None:
     fpr = 200                                   # 10 s records
     rpc = 10
     cfg = RunConfig(frames_per_record=fpr, records_per_chunk=rpc, duration_s=1000.0)
-    fn = chunk_function(fpr, rpc)
-    t = time.perf_counter()
-    fn.lower(p, s0, Inputs.none()).compile()
-    print(f"lemsim descent benchmark — jax {jax.__version__}, {os.cpu_count()} cores")
-    print(f"compile (one chunk function): {time.perf_counter() - t:.2f} s")
-    run(p, s0, cfg)
-    walls = []
-    for _ in range(3):
+    print(f"lemsim descent benchmark — jax {jax.__version__}, {os.cpu_count()} cores, "
+          f"load average {os.getloadavg()[0]:.1f}")
+    if not args.no_single:
+        fn = chunk_function(fpr, rpc)
         t = time.perf_counter()
-        final, reason, tel = run(p, s0, cfg)
-        walls.append(time.perf_counter() - t)
-    w = min(walls)
-    t_land = float(final.touchdown.time_s)
-    print(f"single landing: {reason} at {t_land:.0f} s, {w:.3f} s wall, {t_land / w:,.0f}x real time")
+        fn.lower(p, s0, Inputs.none()).compile()
+        print(f"compile (one chunk function): {time.perf_counter() - t:.2f} s")
+        run(p, s0, cfg)
+        walls = []
+        for _ in range(3):
+            t = time.perf_counter()
+            final, reason, tel = run(p, s0, cfg)
+            walls.append(time.perf_counter() - t)
+        w = min(walls)
+        t_land = float(final.touchdown.time_s)
+        print(f"single landing: {reason} at {t_land:.0f} s, {w:.3f} s wall, {t_land / w:,.0f}x real time")
 
     for n in args.batches:
         k = jnp.arange(n, dtype=jnp.float64)
@@ -62,18 +65,20 @@ def main() -> None:
         t = time.perf_counter()
         compiled = bfn.lower(pb, sb, Inputs.none()).compile()
         tc = time.perf_counter() - t
-        wbs = []
+        wbs, cpus = [], []
         for _ in range(max(args.repeats, 1)):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             st, tl = compiled(pb, sb, Inputs.none())
             jax.block_until_ready(tl)
             wbs.append(time.perf_counter() - t)
-        wb = min(wbs)
+            cpus.append(time.process_time() - c)
+        wb, cb = min(wbs), min(cpus)
         td = np.asarray(st.touchdown.time_s)
         landed = np.isfinite(td)
         print(f"batch {n:5d}: compile {tc:.1f} s, {wb:.1f} s wall, {wb / n * 1e3:.1f} ms per landing, "
               f"{np.nansum(td) / wb:,.0f}x real time over {os.cpu_count()} cores "
-              f"({np.nanmean(td) / wb * n / os.cpu_count():,.0f}x per core); {landed.sum()}/{n} landed")
+              f"({np.nanmean(td) / wb * n / os.cpu_count():,.0f}x per core); {landed.sum()}/{n} landed; "
+              f"CPU {cb:.1f} s, {cb / n * 1e3:.1f} CPU ms per landing; load average {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
