@@ -20,14 +20,20 @@ import platform
 # (benchmarks/bench_foundation.py prints both); set LEMSIM_FAST_MATH=1 to keep XLA's defaults
 # when bit-equality of batches does not matter. The flags must be set before JAX starts its CPU
 # backend, i.e. import lemsim before running any JAX computation.
-_FLAGS = ["--xla_disable_hlo_passes=algsimp"]
-if platform.machine().lower() in ("x86_64", "amd64"):
-    _FLAGS.append("--xla_cpu_max_isa=AVX")
-if os.environ.get("LEMSIM_FAST_MATH") != "1":
-    _existing = os.environ.get("XLA_FLAGS", "")
-    _add = [f for f in _FLAGS if f.split("=")[0] not in _existing]
-    os.environ["XLA_FLAGS"] = " ".join([_existing, *_add]).strip()
+#
+# Whatever the math, lemsim also turns off XLA CPU's parallel task assigner, which splits a large
+# enough loop fusion (a batch's [N, 3, 3] inertia, say) into two tasks on the intra-op thread pool.
+# A frame's fusions take microseconds; on a busy machine the second task waits for a time slice
+# (milliseconds: docs/performance.md "Batches: where a frame's time goes"), and a batch is better
+# spread over cores as separate runs. Splitting does not change any value.
 BITWISE_BATCHES = os.environ.get("LEMSIM_FAST_MATH") != "1"
+_PASSES = (["algsimp"] if BITWISE_BATCHES else []) + ["cpu-parallel-task-assigner"]
+_FLAGS = ["--xla_disable_hlo_passes=" + ",".join(_PASSES)]
+if BITWISE_BATCHES and platform.machine().lower() in ("x86_64", "amd64"):
+    _FLAGS.append("--xla_cpu_max_isa=AVX")
+_existing = os.environ.get("XLA_FLAGS", "")
+_add = [f for f in _FLAGS if f.split("=")[0] not in _existing]
+os.environ["XLA_FLAGS"] = " ".join([_existing, *_add]).strip()
 
 import jax  # noqa: E402
 
