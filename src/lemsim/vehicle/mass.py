@@ -23,7 +23,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from lemsim.numerics import ordered_sum
+from lemsim.numerics import dot3, ordered_sum
 from lemsim.pytree import pytree_dataclass
 from lemsim.units import LB
 
@@ -78,6 +78,11 @@ class MassProperties:
     inertia_kgm2: Array  # (3, 3) about the CG, body axes
 
 
+def _point(m, r):
+    """Inertia of a point mass m at r about the origin."""
+    return m * (dot3(r, r) * jnp.eye(3) - r[:, None] * r[None, :])
+
+
 def mass_properties(p: MassParams, dps_kg, aps_kg, rcs_kg, staged) -> MassProperties:
     """Mass, CG and inertia about the CG for the given propellant loads (sheet I stand-in).
 
@@ -106,19 +111,7 @@ def mass_properties(p: MassParams, dps_kg, aps_kg, rcs_kg, staged) -> MassProper
 
     mass = ordered_sum(jnp.stack(parts_m))
     cg = ordered_sum(jnp.stack([mk * rk for mk, rk in zip(parts_m, parts_r)])) / mass
-    # about the CG: Σ_k own_k + m_k (|d_k|² I − d_k d_kᵀ), d_k = r_k − cg (parallel axes), summed
-    # part by part. Written element by element on the scalars: in a vmapped batch the 3×3 form
-    # became one [N, 3, 3] loop fusion that recomputed every |d_k|² for each of the nine
-    # elements through broadcast index arithmetic (docs/performance.md, "Batches"); the
-    # operations, their order and so every rounding are the same as the matrix form's.
-    d = [[rk[i] - cg[i] for i in range(3)] for rk in parts_r]
-    dd = [dk[0] * dk[0] + dk[1] * dk[1] + dk[2] * dk[2] for dk in d]       # numerics.dot3's chain
-    eye = np.eye(3)
-    rows = []
-    for a in range(3):
-        for b in range(3):
-            acc = jnp.zeros(())
-            for mk, ik, dk, ddk in zip(parts_m, parts_i, d, dd):
-                acc = acc + ik[a, b] + mk * (ddk * eye[a, b] - dk[a] * dk[b])
-            rows.append(acc)
-    return MassProperties(mass_kg=mass, cg_m=cg, inertia_kgm2=jnp.stack(rows).reshape(3, 3))
+    inertia = jnp.zeros((3, 3))
+    for mk, rk, ik in zip(parts_m, parts_r, parts_i):
+        inertia = inertia + ik + _point(mk, rk - cg)
+    return MassProperties(mass_kg=mass, cg_m=cg, inertia_kgm2=inertia)
