@@ -7,6 +7,7 @@ These helpers use only elementwise operations in a fixed order.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 
@@ -49,3 +50,37 @@ def matmul3(a, b):
     bt = jnp.swapaxes(b, -1, -2)
     return jnp.stack([jnp.stack([dot3(a[..., i, :], bt[..., j, :]) for j in range(3)], -1)
                       for i in range(3)], -2)
+
+
+# --- sensor quantisers with their mean slope as derivative ----------------------------------------
+#
+# A sensor's counts are floor/round of the sensed quantity; their derivative is 0 almost everywhere,
+# so forward-mode sensitivities through the LGC (which sees only counts) would see nothing of the
+# IMU's errors or the radars' biases. These give the values of jnp.floor / jnp.round exactly (the
+# primal computation is unchanged, bit for bit) and take the quantiser's mean slope, 1, as the
+# derivative ("straight through"): d counts = d x, the derivative of the counts' running mean. The
+# remainder a counter carries (x − floor(x)) then has derivative 0, as it should: over many counts
+# the sensed quantity is all in the counts.
+
+@jax.custom_jvp
+def quantise_floor(x):
+    """``jnp.floor(x)`` with derivative 1 (the mean slope of the staircase)."""
+    return jnp.floor(x)
+
+
+@quantise_floor.defjvp
+def _quantise_floor_jvp(primals, tangents):
+    (x,), (t,) = primals, tangents
+    return jnp.floor(x), t
+
+
+@jax.custom_jvp
+def quantise_round(x):
+    """``jnp.round(x)`` (half to even) with derivative 1 (the mean slope of the staircase)."""
+    return jnp.round(x)
+
+
+@quantise_round.defjvp
+def _quantise_round_jvp(primals, tangents):
+    (x,), (t,) = primals, tangents
+    return jnp.round(x), t

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from lemsim.numerics import quantise_floor
 from lemsim.pytree import pytree_dataclass
 
 Array = jnp.ndarray
@@ -241,7 +242,7 @@ def pipa_step(ap: AccelParams, s: PipaState, accel_output_mps2: Array, noise_dv_
     dv = ap.increment_pass() * (raw + degrade)
     velocity = jnp.where(reset_velocity > 0.5, 0.0, s.velocity_mps) + dv
     total = s.remainder_mps + dv
-    pulses = jnp.floor(total / ap.pulse_mps)
+    pulses = quantise_floor(total / ap.pulse_mps)      # derivative: the mean slope (numerics)
     counts = s.counts + pulses
     remainder = total - pulses * ap.pulse_mps
     cycle_dv = s.cycle_dv_mps + dv

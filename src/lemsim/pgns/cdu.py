@@ -33,6 +33,7 @@ import math
 
 import jax.numpy as jnp
 
+from lemsim.numerics import quantise_round
 from lemsim.pytree import pytree_dataclass, replace
 
 Array = jnp.ndarray
@@ -82,7 +83,7 @@ def wrap_two_pi(angle: Array) -> Array:
 
 def angle_to_counts(angle_rad: Array) -> Array:
     """Nearest CDU count of an angle, modulo 2¹⁶ (integer-valued float64)."""
-    return jnp.mod(jnp.round(wrap_two_pi(angle_rad) / CDU_LSB_RAD), CDU_COUNTS_PER_REV)
+    return jnp.mod(quantise_round(wrap_two_pi(angle_rad) / CDU_LSB_RAD), CDU_COUNTS_PER_REV)
 
 
 def counts_to_angle(counts: Array) -> Array:

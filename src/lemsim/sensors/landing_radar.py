@@ -86,7 +86,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from lemsim.frames import rot_x, rot_y
-from lemsim.numerics import dot3, matvec3, solve3
+from lemsim.numerics import dot3, matvec3, quantise_round, solve3
 from lemsim.pytree import pytree_dataclass, static_field
 from lemsim.units import DEG, FT
 from lemsim.world.terrain import TerrainParams, altitude_above_terrain_m
@@ -292,7 +292,7 @@ def _wrap_key(key):
 
 
 def _quantize(x, lsb, on):
-    return jnp.where(on > 0.5, jnp.round(x / lsb) * lsb, x)
+    return jnp.where(on > 0.5, quantise_round(x / lsb) * lsb, x)
 
 
 def antenna_position_actual(params: LandingRadarParams, commanded):

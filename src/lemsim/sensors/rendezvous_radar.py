@@ -73,7 +73,7 @@ import jax
 import jax.numpy as jnp
 
 from lemsim.frames import los_azimuth_elevation, rot_x, rot_y, wrap_to_pi
-from lemsim.numerics import dot3, matvec3
+from lemsim.numerics import dot3, matvec3, quantise_round
 from lemsim.pgns.cdu import CDU_LSB_RAD, angle_to_counts, counts_to_angle
 from lemsim.pytree import pytree_dataclass
 from lemsim.sensors.landing_radar import _quantize, _wrap_key
@@ -322,8 +322,8 @@ def radar_reading(params: RrParams, state: RrState, key, frame, lem_r, lem_v, bo
             + p.range_rate_noise_mps * jax.random.normal(k_rr, ()))
     s_m = shaft + p.shaft_bias_rad + p.angle_noise_rad * jax.random.normal(k_s, ())
     t_m = trunnion + p.trunnion_bias_rad + p.angle_noise_rad * jax.random.normal(k_t, ())
-    r_counts = jnp.round(r_m / p.range_lsb_m)
-    rr_counts = jnp.round(rr_m / p.range_rate_lsb_mps)
+    r_counts = quantise_round(r_m / p.range_lsb_m)
+    rr_counts = quantise_round(rr_m / p.range_rate_lsb_mps)
     s_counts = angle_to_counts(s_m)
     t_counts = angle_to_counts(t_m)
     q = p.quantize > 0.5
