@@ -307,3 +307,24 @@ def test_translation_jets_push_along_the_controller_axis(axis, sign):
     failed = np.asarray(translation_jets(replace(dap, jet_failed=jnp.zeros(16).at[first].set(1.0)),
                                          jnp.asarray(ttca)))
     assert failed[first] == 0.0 and failed.sum() == on.sum() - 1
+
+
+@pytest.mark.parametrize("alpha_dps2", [4.0, 35.0])          # descent stage; light ascent stage
+def test_no_pulse_that_would_overshoot_the_rate_error(alpha_dps2):
+    """DAP-4a: inside the attitude dead band (target rate 0) a pulse is fired only when the rate
+    error it leaves, |Δω − α t| with t ≥ t_min, is smaller than the one it corrects. For a
+    minimum pulse that is |Δω| > ½ α t_min (closed form); above the rate dead band either way."""
+    acc = alpha_dps2 * DEG
+    tmin, rdb = float(DP.min_impulse_s), float(DP.rate_deadband_radps)
+    edot = jnp.linspace(-1.5, 1.5, 3001) * DEG                  # rate errors, e = 0
+    t_signed, _ = jax.vmap(lambda w: A.phase_plane(DP, 0.0, w, acc, acc))(edot)
+    t_signed, edot = np.asarray(t_signed), np.asarray(edot)
+    dw = -edot                                                   # Δω = ω_t − ė, ω_t = 0
+    after = np.abs(dw - np.sign(t_signed) * acc * np.abs(t_signed))
+    fired = t_signed != 0.0
+    assert fired.any() and (~fired).any()
+    assert np.all(after[fired] < np.abs(dw[fired]))              # every pulse reduces the error
+    threshold = max(rdb, 0.5 * acc * tmin)
+    assert np.all(fired == (np.abs(dw) > threshold))
+    if alpha_dps2 < 10.0:                                        # the descent stage: unchanged
+        assert threshold == rdb

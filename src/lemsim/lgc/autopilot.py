@@ -43,12 +43,18 @@ couples (inertia from the LGC's mass-model estimate). With the dead band DB, the
     ω_t = −sign(e) · min(ω_max, √(2 f_d α_dec (|e| − DB)))   for |e| > DB,   ω_t = 0 inside,
 
 (α_dec the acceleration that slows the approach); the rate error Δω = ω_t − ė is nulled with
-the jets of sign(Δω) for t = |Δω|/α (DAP-4) when |Δω| exceeds the rate dead band. A large
+the jets of sign(Δω) for t = |Δω|/α (DAP-4) when |Δω| exceeds the rate dead band
+max(``rate_deadband_radps``, ½ α t_min) (DAP-4a). A large
 error is thus flown as accelerate at α → coast at ω_max → decelerate at f_d α along the
 parabola into the dead band; inside it the residual rate (below the rate dead band) drifts to
 an edge, where one short pulse turns it back: a limit cycle within ±DB.
 
 Minimum impulse and cycle (DAP-4): an on-time is 0 or in [``min_impulse_s`` (14 ms), ``cycle_s``].
+Minimum-impulse rate dead band (DAP-4a): the shortest pulse changes the rate by α t_min; fired on
+a rate error |Δω| < ½ α t_min it leaves a larger one of the other sign, |Δω − α t_min| > |Δω|,
+which the next cycle fires back: a rate limit cycle at the DAP's own frequency. So no pulse is
+fired below ½ α t_min. For the LM with its descent stage α t_min ≤ 0.07 °/s, under the 0.1 °/s
+rate dead band (unchanged); the light ascent stage has α ≈ 31–36 °/s², α t_min ≈ 0.43–0.50 °/s.
 
 DPS trim (DAP-5, GTS-like). The trim gimbal is driven to point the thrust through the CG
 *estimate* of the LGC's mass model (the exact inverse of ``propulsion.dps_thrust_direction``
@@ -253,7 +259,8 @@ def control_accelerations(p: DapParams, inertia_kgm2):
 
 
 def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0.0):
-    """DAP-3/4 for one axis: (signed on-time, target rate). On-time > 0 fires the + couple.
+    """DAP-3/4/4a for one axis: (signed on-time, target rate). On-time > 0 fires the + couple;
+    none below the rate dead band max(``rate_deadband_radps``, ½ α t_min) (DAP-4a).
     ``feedforward_radps2``: a known angular acceleration about the axis over the next cycle
     (DAP-8), which the jets cancel on top of the rate change."""
     ex = jnp.abs(e) - p.deadband_rad
@@ -270,7 +277,8 @@ def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0
     dw = w_t - edot - 0.5 * (1.0 + rho) * d * p.cycle_s
     acc = jnp.where(dw > 0.0, acc_plus, acc_minus)
     t = jnp.abs(dw) / jnp.maximum(acc, 1e-12)
-    fire = (jnp.abs(dw) > p.rate_deadband_radps) & (acc > 0.0)
+    # DAP-4a: a minimum pulse on a rate error under ½ α t_min would overshoot it
+    fire = (jnp.abs(dw) > jnp.maximum(p.rate_deadband_radps, 0.5 * acc * p.min_impulse_s)) & (acc > 0.0)
     t = jnp.where(fire, jnp.clip(t, p.min_impulse_s, p.cycle_s), 0.0)
     return jnp.sign(dw) * t, w_t
 
