@@ -243,11 +243,7 @@ def _jvp_compiled(built, k: int, frames: int):
         except ScenarioError:
             continue
     wrt = wrt[:k]
-    pf, pi, p_def, p_mask = sens._split(p)
-    sf, si, s_def, s_mask = sens._split(s)
-    p_diff = tuple(path in {w.leaf for w in wrt if w.table == "params"} for path in sens._float_paths(p))
-    s_diff0 = tuple(path in {w.leaf for w in wrt if w.table == "state"} for path in sens._float_paths(s))
-    s_diff = sens._nonzero_state(p_def, p_mask, s_def, s_mask, p_diff, s_diff0, pf, pi, sf, si)
+    pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff = sens.tangent_sets(p, s, wrt)
     print(f"tangents on {sum(p_diff)} of {len(p_diff)} float parameter leaves, {sum(s_diff)} of {len(s_diff)} "
           "float state leaves")
     fn = sens._jvp_chunk_fn(frames, 1, p_def, p_mask, s_def, s_mask, p_diff, s_diff)

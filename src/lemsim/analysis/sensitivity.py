@@ -154,6 +154,17 @@ def _carries_tangent(var) -> bool:
     return jnp.issubdtype(var.aval.dtype, jnp.inexact)
 
 
+def _fixed_point(carry: list[bool], through) -> tuple[list[bool], list[bool]]:
+    """Grow the dependence mask ``carry`` of a loop's carried values until one more pass of the
+    body (``through(carry)`` -> the body's output mask, carry first) adds none: (carry, last output)."""
+    while True:
+        out = through(carry)
+        new = [a or b for a, b in zip(carry, out)]
+        if new == carry:
+            return carry, out
+        carry = new
+
+
 def _dependence(jaxpr, nz_in: list[bool]) -> list[bool]:
     """Which outputs of ``jaxpr`` (a ``Jaxpr``) can have a non-zero tangent when the inputs
     ``nz_in`` do: forward dependence through the float values, as JAX's symbolic zeros follow
@@ -176,24 +187,12 @@ def _dependence(jaxpr, nz_in: list[bool]) -> list[bool]:
             outs = [any(o) for o in zip(*[_dependence(br.jaxpr, ins[1:]) for br in prm["branches"]])]
         elif name == "scan":
             nc, nk = prm["num_consts"], prm["num_carry"]
-            carry = ins[nc:nc + nk]
-            while True:
-                out = _dependence(prm["jaxpr"].jaxpr, ins[:nc] + carry + ins[nc + nk:])
-                new = [a or b for a, b in zip(carry, out[:nk])]
-                if new == carry:
-                    break
-                carry = new
+            carry, out = _fixed_point(ins[nc:nc + nk],
+                                      lambda c: _dependence(prm["jaxpr"].jaxpr, ins[:nc] + c + ins[nc + nk:]))
             outs = carry + out[nk:]
         elif name == "while":
             cn, bn = prm["cond_nconsts"], prm["body_nconsts"]
-            carry = ins[cn + bn:]
-            while True:
-                out = _dependence(prm["body_jaxpr"].jaxpr, ins[cn:cn + bn] + carry)
-                new = [a or b for a, b in zip(carry, out)]
-                if new == carry:
-                    break
-                carry = new
-            outs = carry
+            outs, _ = _fixed_point(ins[cn + bn:], lambda c: _dependence(prm["body_jaxpr"].jaxpr, ins[cn:cn + bn] + c))
         elif name in ("jit", "pjit", "closed_call", "core_call"):
             inner = prm.get("jaxpr", prm.get("call_jaxpr"))
             outs = _dependence(getattr(inner, "jaxpr", inner), ins)
@@ -224,15 +223,23 @@ def _nonzero_state(p_def, p_mask, s_def, s_mask, p_diff, s_diff0, pf, pi, sf, si
         _STATE_CLOSURE[jkey] = jax.make_jaxpr(
             lambda a, b: _split(step(_merge(p_def, p_mask, a, pi), _merge(s_def, s_mask, b, si), u))[0])(pf, sf)
     jaxpr = _STATE_CLOSURE[jkey].jaxpr
-    s_diff = list(s_diff0)
-    while True:
-        out = _dependence(jaxpr, list(p_diff) + s_diff)
-        new = [a or b for a, b in zip(s_diff, out)]
-        if new == s_diff:
-            break
-        s_diff = new
+    s_diff, _ = _fixed_point(list(s_diff0), lambda c: _dependence(jaxpr, list(p_diff) + c))
     _STATE_CLOSURE[key] = tuple(s_diff)
     return _STATE_CLOSURE[key]
+
+
+def tangent_sets(p, s, wrt: list[Wrt]):
+    """The split trees and which float leaves carry tangents: ``(pf, pi, p_def, p_mask, sf, si,
+    s_def, s_mask, p_diff, s_diff)``. Only the variables' own parameter leaves and the state leaves
+    that can depend on them (``_nonzero_state``) carry tangents: every other tangent is exactly 0
+    all run (dense zeros would be pushed through every frame for nothing: dt, the Moon's rotation,
+    the gains …)."""
+    pf, pi, p_def, p_mask = _split(p)
+    sf, si, s_def, s_mask = _split(s)
+    p_diff = tuple(path in {w.leaf for w in wrt if w.table == "params"} for path in _float_paths(p))
+    s_diff0 = tuple(path in {w.leaf for w in wrt if w.table == "state"} for path in _float_paths(s))
+    s_diff = _nonzero_state(p_def, p_mask, s_def, s_mask, p_diff, s_diff0, pf, pi, sf, si)
+    return pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff
 
 
 def figures(p, s, tel_last: dict, has_lgc: bool) -> jnp.ndarray:
@@ -295,14 +302,7 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
 
     p, s, cfg = built.params, built.state, built.config
     wrt = parse_wrt(wrt_spec, p, s)
-    pf, pi, p_def, p_mask = _split(p)
-    sf, si, s_def, s_mask = _split(s)
-    # only the variables' own parameter leaves and the state leaves that can depend on them carry
-    # tangents: every other tangent is exactly 0 all run (dense zeros would be pushed through
-    # every frame for nothing: dt, the Moon's rotation, the gains …)
-    p_diff = tuple(path in {w.leaf for w in wrt if w.table == "params"} for path in _float_paths(p))
-    s_diff0 = tuple(path in {w.leaf for w in wrt if w.table == "state"} for path in _float_paths(s))
-    s_diff = _nonzero_state(p_def, p_mask, s_def, s_mask, p_diff, s_diff0, pf, pi, sf, si)
+    pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff = tangent_sets(p, s, wrt)
     tp = _pick(_tangents(p, wrt, "params"), p_diff)
     ts = _pick(_tangents(s, wrt, "state"), s_diff)
     jvp_chunk = _jvp_chunk_fn(cfg.frames_per_record, cfg.records_per_chunk, p_def, p_mask, s_def, s_mask,
