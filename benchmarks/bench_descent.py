@@ -11,6 +11,25 @@ import sys
 import time
 
 
+def dispersed_batch(p, s0, n: int):
+    """The benchmark's batch of ``n`` landings: ``(params, state, batched leaves)`` with the initial
+    body rate and the LGC's landing-site radius dispersed, the undispersed parameters shared."""
+    import jax
+    import jax.numpy as jnp
+
+    from lemsim.pytree import replace
+    from lemsim.sim.run import split_batch
+
+    k = jnp.arange(n, dtype=jnp.float64)
+    pb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), p)
+    sb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), s0)
+    lem = replace(sb.lem, omega_body_radps=sb.lem.omega_body_radps.at[:, 1].add(1e-4 * (k % 9 - 4)))
+    nav = replace(pb.lgc.nav, site_radius_m=pb.lgc.nav.site_radius_m + (k % 5 - 2.0))
+    pb, sb = replace(pb, lgc=replace(pb.lgc, nav=nav)), replace(sb, lem=lem)
+    pb, batched = split_batch(pb)               # the undispersed leaves shared
+    return pb, replace(sb, frame=s0.frame), batched
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--batches", type=int, nargs="*", default=[100])
@@ -20,12 +39,10 @@ def main() -> None:
     args = ap.parse_args()
 
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
-    from lemsim.pytree import replace
     from lemsim.sim import scenario
-    from lemsim.sim.run import RunConfig, batch_chunk_function, chunk_function, run, split_batch
+    from lemsim.sim.run import RunConfig, batch_chunk_function, chunk_function, run
     from lemsim.sim.state import Inputs
 
     built = scenario.build(scenario.load(args.scenario))
@@ -51,16 +68,8 @@ def main() -> None:
         print(f"single landing: {reason} at {t_land:.0f} s, {w:.3f} s wall, {t_land / w:,.0f}x real time")
 
     for n in args.batches:
-        k = jnp.arange(n, dtype=jnp.float64)
-        pb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), p)
-        sb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), s0)
-        # dispersed: initial body rate and the LGC's landing-site radius
-        lem = replace(sb.lem, omega_body_radps=sb.lem.omega_body_radps.at[:, 1].add(1e-4 * (k % 9 - 4)))
-        nav = replace(pb.lgc.nav, site_radius_m=pb.lgc.nav.site_radius_m + (k % 5 - 2.0))
-        pb, sb = replace(pb, lgc=replace(pb.lgc, nav=nav)), replace(sb, lem=lem)
+        pb, sb, batched = dispersed_batch(p, s0, n)
         records = 80                                             # 800 s: past every touchdown
-        pb, batched = split_batch(pb)               # the undispersed leaves shared
-        sb = replace(sb, frame=s0.frame)
         bfn = batch_chunk_function(fpr, records, batched)
         t = time.perf_counter()
         compiled = bfn.lower(pb, sb, Inputs.none()).compile()

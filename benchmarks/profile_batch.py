@@ -26,6 +26,7 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
+from bench_descent import dispersed_batch  # noqa: E402
 from count_thunks import FREE, _called, branches, parse_hlo  # noqa: E402
 
 TRANSCENDENTAL = ("sine", "cosine", "exponential", "log", "atan2", "sqrt", "rsqrt", "power", "tan",
@@ -75,24 +76,15 @@ def main() -> None:
     args = ap.parse_args()
 
     import jax
-    import jax.numpy as jnp
 
-    from lemsim.pytree import replace
     from lemsim.sim import scenario
-    from lemsim.sim.run import batch_chunk_function, split_batch
+    from lemsim.sim.run import batch_chunk_function
     from lemsim.sim.state import Inputs
 
     built = scenario.build(scenario.load("descent"))
     p, s0 = built.params, built.state
     n = args.batch
-    k = jnp.arange(n, dtype=jnp.float64)
-    pb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), p)
-    sb = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), s0)
-    lem = replace(sb.lem, omega_body_radps=sb.lem.omega_body_radps.at[:, 1].add(1e-4 * (k % 9 - 4)))
-    nav = replace(pb.lgc.nav, site_radius_m=pb.lgc.nav.site_radius_m + (k % 5 - 2.0))
-    pb, sb = replace(pb, lgc=replace(pb.lgc, nav=nav)), replace(sb, lem=lem)
-    pb, batched = split_batch(pb)
-    sb = replace(sb, frame=s0.frame)
+    pb, sb, batched = dispersed_batch(p, s0, n)          # bench_descent's batch
     fn = batch_chunk_function(200, args.records, batched)
     t = time.perf_counter()
     compiled = fn.lower(pb, sb, Inputs.none()).compile()
