@@ -62,25 +62,14 @@ def matmul3(a, b):
 # remainder a counter carries (x − floor(x)) then has derivative 0, as it should: over many counts
 # the sensed quantity is all in the counts.
 
-@jax.custom_jvp
-def quantise_floor(x):
-    """``jnp.floor(x)`` with derivative 1 (the mean slope of the staircase)."""
-    return jnp.floor(x)
+def _straight_through(quantiser):
+    """``quantiser`` (elementwise) with derivative 1: its values, the identity's tangent."""
+    q = jax.custom_jvp(quantiser)
+    q.defjvp(lambda primals, tangents: (quantiser(primals[0]), tangents[0]))
+    return q
 
 
-@quantise_floor.defjvp
-def _quantise_floor_jvp(primals, tangents):
-    (x,), (t,) = primals, tangents
-    return jnp.floor(x), t
-
-
-@jax.custom_jvp
-def quantise_round(x):
-    """``jnp.round(x)`` (half to even) with derivative 1 (the mean slope of the staircase)."""
-    return jnp.round(x)
-
-
-@quantise_round.defjvp
-def _quantise_round_jvp(primals, tangents):
-    (x,), (t,) = primals, tangents
-    return jnp.round(x), t
+#: ``jnp.floor(x)`` with derivative 1 (the mean slope of the staircase)
+quantise_floor = _straight_through(lambda x: jnp.floor(x))
+#: ``jnp.round(x)`` (half to even) with derivative 1 (the mean slope of the staircase)
+quantise_round = _straight_through(lambda x: jnp.round(x))

@@ -426,7 +426,7 @@ class Engine:
     def sim_time_s(self) -> float:
         """The simulation clock (telemetry ``time_s``): flown time plus the time skipped so far
         (``sim/mission.py``: ``frame · dt + time_offset_s``)."""
-        return self._frame * self.dt_s + self._offset_s
+        return self.flown_time_s + self._offset_s
 
     @property
     def state(self):
