@@ -99,7 +99,7 @@ from lemsim.lgc.mixing import MixingParams, MixingState, initial_mixing_state, m
 from lemsim.lgc.navigation import (NavParams, NavState, apply_lr_corrections, lgc_body_from_m,
                                    lgc_gravity, lr_altitude_lgc, lr_velocity_lgc, nav_displays,
                                    nav_initial, nav_update, pipa_delta_v_m)
-from lemsim.vehicle.mass import MassParams, mass_properties
+from lemsim.vehicle.mass import MassParams, mass_properties, mass_table
 from lemsim.units import LB
 from lemsim.vehicle.propulsion import PropulsionParams
 from lemsim.world.moon import ROTATION_RATE_RADPS, MoonRotation, moon_omega_m, s_from_m_at
@@ -265,9 +265,10 @@ def _mass_estimates(p: LgcParams, mass_kg, staged=0.0):
     once staged, the APS load is what the mass leaves over the ascent stage's dry mass and RCS)."""
     dry = p.mass.descent_dry_kg + p.mass.ascent_dry_kg
     dps = jnp.maximum(mass_kg - dry - p.aps_propellant_kg - p.rcs_propellant_kg, 0.0)
-    mp = mass_properties(p.mass, dps, p.aps_propellant_kg, p.rcs_propellant_kg, 0.0)
+    tab = mass_table(p.mass)
+    mp = mass_properties(tab, dps, p.aps_propellant_kg, p.rcs_propellant_kg, 0.0)
     aps = jnp.maximum(mass_kg - p.mass.ascent_dry_kg - p.rcs_propellant_kg, 0.0)
-    mp_s = mass_properties(p.mass, 0.0, aps, p.rcs_propellant_kg, 1.0)
+    mp_s = mass_properties(tab, 0.0, aps, p.rcs_propellant_kg, 1.0)
     on = jnp.asarray(staged) > 0.5
     return jnp.where(on, mp_s.cg_m, mp.cg_m), jnp.where(on, mp_s.inertia_kgm2, mp.inertia_kgm2)
 

@@ -45,8 +45,9 @@ from lemsim.world.moon import latlon_from_s, moon_omega_m, s_from_m_at
 from lemsim.world.terrain import altitude_above_terrain_m
 
 
-def _mass(p: SimParams, s: SimState):
-    return mass_model.mass_properties(p.mass, s.lem.dps_propellant_kg, s.lem.aps_propellant_kg,
+def _mass(mass_p, s: SimState):
+    """Mass properties of the state's propellant loads (``mass_p``: the parts or their table)."""
+    return mass_model.mass_properties(mass_p, s.lem.dps_propellant_kg, s.lem.aps_propellant_kg,
                                       s.lem.rcs_propellant_kg, s.staged)
 
 
@@ -71,7 +72,8 @@ def step(p: SimParams, s: SimState, u: Inputs) -> SimState:
 
     # 1. commands
     seq_dps, seq_thr, seq_aps, seq_rcs_x, _ = sequencer.commands(p.sequencer, s.sequencer, t)
-    mp0 = _mass(p, s)
+    mtab = mass_model.mass_table(p.mass)        # once per frame for its six mass-property calls
+    mp0 = _mass(mtab, s)
     lgc_state = s.lgc
     sensors_state, crew_state = s.sensors, s.crew
     if p.lgc is not None:                       # static: the scenario has an [lgc] section
@@ -150,7 +152,7 @@ def step(p: SimParams, s: SimState, u: Inputs) -> SimState:
     # staging: the descent stage stays where it is; the state's position is the CG's, so it moves
     # to the ascent stage's CG (and the landed hold point with it)
     new_stage = (staged > 0.5) & (s.staged < 0.5)
-    mp_st = _mass(p, replace(s, staged=staged))
+    mp_st = _mass(mtab, replace(s, staged=staged))
     g_st = frames.quat_to_dcm(s.lem.attitude_q)
     shift_m = jnp.where(new_stage, matvec3(g_st.T, mp_st.cg_m - mp0.cg_m), 0.0)
     omega_m0 = matvec3(g_st.T, s.lem.omega_body_radps)
@@ -188,8 +190,8 @@ def step(p: SimParams, s: SimState, u: Inputs) -> SimState:
     # 3. true motion
     force_b, _, _, _, _ = prop.forces_and_torques(pp, mp0.cg_m, throttle_mean, gimbal, aps_mean,
                                                   duty, staged)
-    lem = dynamics.rk4_step(s.lem, controls, p.mass, pp, p.gravity, dt, p.moon, t)
-    mp1 = mass_model.mass_properties(p.mass, lem.dps_propellant_kg, lem.aps_propellant_kg,
+    lem = dynamics.rk4_step(s.lem, controls, mtab, pp, p.gravity, dt, p.moon, t)
+    mp1 = mass_model.mass_properties(mtab, lem.dps_propellant_kg, lem.aps_propellant_kg,
                                      lem.rcs_propellant_kg, staged)
     dv_frame = jnp.linalg.norm(force_b) * dt / (0.5 * (mp0.mass_kg + mp1.mass_kg))
 
@@ -289,7 +291,7 @@ def telemetry(p: SimParams, s: SimState) -> dict:
     """Every core channel of ``sim.telemetry.CORE_CHANNELS`` at the end of the frame."""
     p = events.effective_params(p, s.switches)
     t = time_s(p, s)
-    mp = _mass(p, s)
+    mp = _mass(p.mass, s)
     g = frames.quat_to_dcm(s.lem.attitude_q)
     r, v = s.lem.position_m, s.lem.velocity_mps
     r_o = r - g.T @ mp.cg_m

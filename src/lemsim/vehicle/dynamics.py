@@ -75,7 +75,8 @@ def at_rest_on_the_moon(position_s_m, body_from_s, s_from_m, omega_m_radps):
 
 def derivatives(s: RigidState, c: Controls, mass_p, prop_p, gravity: GravityParams, s_from_m=None):
     """Time derivative of the rigid state, with the forces of this frame and the Moon's
-    orientation ``s_from_m`` at this instant (None: a Moon fixed in M)."""
+    orientation ``s_from_m`` at this instant (None: a Moon fixed in M); ``mass_p`` is the mass
+    model's parts or their ``mass.MassTable``."""
     mp = mass_model.mass_properties(mass_p, s.dps_propellant_kg, s.aps_propellant_kg,
                                     s.rcs_propellant_kg, c.staged)
     have_dps = (s.dps_propellant_kg > 0.0).astype(jnp.float64)

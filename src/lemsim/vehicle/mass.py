@@ -78,40 +78,57 @@ class MassProperties:
     inertia_kgm2: Array  # (3, 3) about the CG, body axes
 
 
-def _point(m, r):
-    """Inertia of a point mass m at r about the origin."""
-    return m * (dot3(r, r) * jnp.eye(3) - r[:, None] * r[None, :])
+def _second_moment(r):
+    """Inertia per unit mass of a point at r about the origin: |r|² E − r rᵀ."""
+    return dot3(r, r) * jnp.eye(3) - r[:, None] * r[None, :]
 
 
-def mass_properties(p: MassParams, dps_kg, aps_kg, rcs_kg, staged) -> MassProperties:
+@pytree_dataclass
+class MassTable:
+    """The mass model's five groups (descent structure, ascent structure, the four DPS tanks
+    together, APS, RCS) reduced from :class:`MassParams`: each group's centroid and its inertia
+    per unit mass about the body origin (own inertia plus |r|² E − r rᵀ). Depends on the
+    parameters only; a frame builds it once for all its :func:`mass_properties` calls."""
+
+    descent_dry_kg: Array
+    ascent_dry_kg: Array
+    centroid_m: Array            # (5, 3)
+    unit_inertia_m2: Array       # (5, 3, 3)
+
+
+def mass_table(p: MassParams) -> MassTable:
+    """The five groups of :class:`MassTable` from the parts of ``p``."""
+    eye = jnp.eye(3)
+    tanks = [jnp.stack([p.dps_tank_x_m, p.dps_tank_yz_m[k, 0], p.dps_tank_yz_m[k, 1]]) for k in range(4)]
+    centroids = [p.descent_dry_cg_m, p.ascent_dry_cg_m, 0.25 * ordered_sum(jnp.stack(tanks)),
+                 p.aps_tank_cg_m, p.rcs_tank_cg_m]
+    unit = [jnp.diag(p.descent_dry_gyration_m ** 2) + _second_moment(p.descent_dry_cg_m),
+            jnp.diag(p.ascent_dry_gyration_m ** 2) + _second_moment(p.ascent_dry_cg_m),
+            0.25 * ordered_sum(jnp.stack([_second_moment(r) for r in tanks])) + 0.4 * p.dps_tank_radius_m ** 2 * eye,
+            0.4 * p.aps_tank_radius_m ** 2 * eye + _second_moment(p.aps_tank_cg_m),
+            _second_moment(p.rcs_tank_cg_m)]
+    return MassTable(descent_dry_kg=p.descent_dry_kg, ascent_dry_kg=p.ascent_dry_kg,
+                     centroid_m=jnp.stack(centroids), unit_inertia_m2=jnp.stack(unit))
+
+
+def mass_properties(p: MassParams | MassTable, dps_kg, aps_kg, rcs_kg, staged) -> MassProperties:
     """Mass, CG and inertia about the CG for the given propellant loads (sheet I stand-in).
 
-    ``staged`` (0 or 1, an array leaf) removes the descent stage and its propellant.
+    ``staged`` (0 or 1, an array leaf) removes the descent stage and its propellant. ``p`` is the
+    parts (:class:`MassParams`) or their :class:`MassTable`, built once where a frame calls this
+    several times.
+
+    The nine rigid parts are composed as the table's five mass-weighted groups: mass, first moment
+    and the inertia about the body origin are linear in the group masses, and the inertia about the
+    CG follows by one parallel-axis shift, I_cg = I_O − M (|c|² E − c cᵀ) — the same sums as adding
+    every part about the CG, in far fewer operations. Every sum is an ``ordered_sum``, so a batch
+    rounds as its runs one by one.
     """
+    tab = p if isinstance(p, MassTable) else mass_table(p)
     keep_descent = 1.0 - staged
-    parts_m, parts_r, parts_i = [], [], []
-
-    def add(m, r, own):
-        parts_m.append(m)
-        parts_r.append(r)
-        parts_i.append(own)
-
-    add(keep_descent * p.descent_dry_kg, p.descent_dry_cg_m,
-        keep_descent * p.descent_dry_kg * jnp.diag(p.descent_dry_gyration_m ** 2))
-    add(p.ascent_dry_kg, p.ascent_dry_cg_m,
-        p.ascent_dry_kg * jnp.diag(p.ascent_dry_gyration_m ** 2))
-    m_tank = keep_descent * jnp.maximum(dps_kg, 0.0) / 4.0
-    for k in range(4):
-        r = jnp.stack([p.dps_tank_x_m, p.dps_tank_yz_m[k, 0], p.dps_tank_yz_m[k, 1]])
-        add(m_tank, r, 0.4 * m_tank * p.dps_tank_radius_m ** 2 * jnp.eye(3))
-    m_aps = jnp.maximum(aps_kg, 0.0)
-    add(m_aps, p.aps_tank_cg_m, 0.4 * m_aps * p.aps_tank_radius_m ** 2 * jnp.eye(3))
-    m_rcs = jnp.maximum(rcs_kg, 0.0)
-    add(m_rcs, p.rcs_tank_cg_m, jnp.zeros((3, 3)))
-
-    mass = ordered_sum(jnp.stack(parts_m))
-    cg = ordered_sum(jnp.stack([mk * rk for mk, rk in zip(parts_m, parts_r)])) / mass
-    inertia = jnp.zeros((3, 3))
-    for mk, rk, ik in zip(parts_m, parts_r, parts_i):
-        inertia = inertia + ik + _point(mk, rk - cg)
-    return MassProperties(mass_kg=mass, cg_m=cg, inertia_kgm2=inertia)
+    m = jnp.stack([keep_descent * tab.descent_dry_kg, tab.ascent_dry_kg,
+                   keep_descent * jnp.maximum(dps_kg, 0.0), jnp.maximum(aps_kg, 0.0), jnp.maximum(rcs_kg, 0.0)])
+    mass = ordered_sum(m)
+    cg = ordered_sum(m[:, None] * tab.centroid_m) / mass
+    inertia_o = ordered_sum(m[:, None, None] * tab.unit_inertia_m2)
+    return MassProperties(mass_kg=mass, cg_m=cg, inertia_kgm2=inertia_o - mass * _second_moment(cg))
