@@ -17,8 +17,13 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/lemsim run
 
+# the suite runs in TEST_WORKERS processes (pytest-xdist, whole modules per worker so that a
+# module's compiled loops are shared by its tests): the CPUs this process may use, at most 4
+# (each worker holds a few GB of compiled code); TEST_WORKERS=0 runs it in this process
+TEST_WORKERS ?= $(shell $(PYTHON) -c "import os; print(min(4, len(os.sched_getaffinity(0))))")
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=12
+	$(BIN)/python -m pytest -q --durations=12 -n $(TEST_WORKERS) --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_foundation.py

@@ -92,6 +92,7 @@ from lemsim.lgc import surface as sfc
 from lemsim.lgc.autopilot import (DapParams, DapState, RodState, dap_initial, dap_rate_estimate,
                                   dap_update, rod_initial, rod_throttle, rod_update, dap_channels,
                                   translation_jets)
+from lemsim.members import any_member
 from lemsim.pgns.imu import frame_rotation
 from lemsim.lgc import hardware as hw
 from lemsim.lgc.hardware import LgcInputs
@@ -382,9 +383,6 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
     w_g = refsmmat @ w_m
     back = -w_g * t
     # the law: sheet M (guidance_law 0) or the flown law (1), lgc/descent_flown.py
-    gs_start = df.select_initialize(p.guidance_law, p.targets, p.flown, nav_in,
-                                    dg.rotate_by_rotation_vector(site_epoch_g, back),
-                                    dg.rotate_by_rotation_vector(down_epoch_g, back), w_g, t_s=t)
     # sheet M's powered maneuver begins at throttle-up (the seed's law has no trim period: its
     # regula falsi plans full thrust from t = 0): the first cycle at or after the trim's end
     # re-initialises (T_GO)_0 and the C_i from the state there
@@ -392,7 +390,15 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
                    & (p.seed_start_at_throttle_up > 0.5) & (t >= ls.pdi_time_s + p.trim_s - 1e-9)
                    & (t - dt_cycle < ls.pdi_time_s + p.trim_s - 1e-9))
     restart = start | throttle_up
-    gs_in = jax.tree_util.tree_map(lambda a, b: jnp.where(restart, a, b), gs_start, gs)
+
+    def _initialize(g):                          # the law's initialisation where a member restarts
+        g0 = df.select_initialize(p.guidance_law, p.targets, p.flown, nav_in,
+                                  dg.rotate_by_rotation_vector(site_epoch_g, back),
+                                  dg.rotate_by_rotation_vector(down_epoch_g, back), w_g, t_s=t)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(restart, a, b), g0, g)
+
+    # computed only in the cycles where some member restarts (members.any_member)
+    gs_in = jax.lax.cond(any_member(restart), _initialize, lambda g: g, gs)
     gs_new, out = df.select_cycle(p.guidance_law, p.targets, p.flown, gs_in, nav_in,
                                   jnp.where(restart, 0.0, dt_cycle))
     # the DOI program keeps the descent guidance as it was (its phase is set by _doi_frame)

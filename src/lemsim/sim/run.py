@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from lemsim import jitcache
+from lemsim.members import members_axis
 from lemsim.pytree import dotted
 from lemsim.sim.state import Inputs, SimParams, SimState
 from lemsim.sim.step import step, telemetry
@@ -221,7 +222,8 @@ def _jitted_batch_chunk(records_per_chunk: int, batched: frozenset) -> Callable:
     def run_members(p, s, u, frames):
         p = _with_batch_axis(p, batched, _batch_size(s))
         pa, sa = batch_axes(p, s, batched)
-        return jax.vmap(chunk, in_axes=(pa, sa, None, None), out_axes=(sa, 0))(p, s, u, frames)
+        with members_axis("members") as name:
+            return jax.vmap(chunk, in_axes=(pa, sa, None, None), out_axes=(sa, 0), axis_name=name)(p, s, u, frames)
 
     return jax.jit(run_members)
 
