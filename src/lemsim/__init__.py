@@ -29,6 +29,24 @@ if os.environ.get("LEMSIM_FAST_MATH") != "1":
     os.environ["XLA_FLAGS"] = " ".join([_existing, *_add]).strip()
 BITWISE_BATCHES = os.environ.get("LEMSIM_FAST_MATH") != "1"
 
+
+def _jaxlib_version() -> tuple:
+    try:
+        from importlib.metadata import version
+        return tuple(int(x) for x in version("jaxlib").split(".")[:2])
+    except Exception:                       # not installed as a distribution: leave XLA alone
+        return (0, 0)
+
+
+# XLA CPU's MLIR fusion emitters spend a quarter of a closed-loop chunk's compile on kernels of a
+# few 3-vector operations each; its older elemental emitters compile the same chunk with 24 % less
+# CPU (the default descent chunk: 42.7 -> 32.4 CPU s, wall 29.2 -> 27.2 s), run a frame with
+# 10 % less CPU (wall +3.5 %: the new emitters split some loops over two threads) and give the
+# same results bit for bit (docs/performance.md, "Compile time"). The flag is set for the jaxlib
+# release measured (0.10); XLA aborts on a flag it does not know, so other releases keep the default.
+if _jaxlib_version() == (0, 10) and "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
