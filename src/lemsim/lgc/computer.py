@@ -92,6 +92,7 @@ from lemsim.lgc import surface as sfc
 from lemsim.lgc.autopilot import (DapParams, DapState, RodState, dap_initial, dap_rate_estimate,
                                   dap_update, rod_initial, rod_throttle, rod_update, dap_channels,
                                   translation_jets)
+from lemsim.members import any_member
 from lemsim.pgns.imu import frame_rotation
 from lemsim.lgc import hardware as hw
 from lemsim.lgc.hardware import LgcInputs
@@ -99,7 +100,7 @@ from lemsim.lgc.mixing import MixingParams, MixingState, initial_mixing_state, m
 from lemsim.lgc.navigation import (NavParams, NavState, apply_lr_corrections, lgc_body_from_m,
                                    lgc_gravity, lr_altitude_lgc, lr_velocity_lgc, nav_displays,
                                    nav_initial, nav_update, pipa_delta_v_m)
-from lemsim.vehicle.mass import MassParams, mass_properties
+from lemsim.vehicle.mass import MassParams, mass_properties, mass_table
 from lemsim.units import LB
 from lemsim.vehicle.propulsion import PropulsionParams
 from lemsim.world.moon import ROTATION_RATE_RADPS, MoonRotation, moon_omega_m, s_from_m_at
@@ -265,9 +266,10 @@ def _mass_estimates(p: LgcParams, mass_kg, staged=0.0):
     once staged, the APS load is what the mass leaves over the ascent stage's dry mass and RCS)."""
     dry = p.mass.descent_dry_kg + p.mass.ascent_dry_kg
     dps = jnp.maximum(mass_kg - dry - p.aps_propellant_kg - p.rcs_propellant_kg, 0.0)
-    mp = mass_properties(p.mass, dps, p.aps_propellant_kg, p.rcs_propellant_kg, 0.0)
+    tab = mass_table(p.mass)
+    mp = mass_properties(tab, dps, p.aps_propellant_kg, p.rcs_propellant_kg, 0.0)
     aps = jnp.maximum(mass_kg - p.mass.ascent_dry_kg - p.rcs_propellant_kg, 0.0)
-    mp_s = mass_properties(p.mass, 0.0, aps, p.rcs_propellant_kg, 1.0)
+    mp_s = mass_properties(tab, 0.0, aps, p.rcs_propellant_kg, 1.0)
     on = jnp.asarray(staged) > 0.5
     return jnp.where(on, mp_s.cg_m, mp.cg_m), jnp.where(on, mp_s.inertia_kgm2, mp.inertia_kgm2)
 
@@ -381,9 +383,6 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
     w_g = refsmmat @ w_m
     back = -w_g * t
     # the law: sheet M (guidance_law 0) or the flown law (1), lgc/descent_flown.py
-    gs_start = df.select_initialize(p.guidance_law, p.targets, p.flown, nav_in,
-                                    dg.rotate_by_rotation_vector(site_epoch_g, back),
-                                    dg.rotate_by_rotation_vector(down_epoch_g, back), w_g, t_s=t)
     # sheet M's powered maneuver begins at throttle-up (the seed's law has no trim period: its
     # regula falsi plans full thrust from t = 0): the first cycle at or after the trim's end
     # re-initialises (T_GO)_0 and the C_i from the state there
@@ -391,7 +390,15 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
                    & (p.seed_start_at_throttle_up > 0.5) & (t >= ls.pdi_time_s + p.trim_s - 1e-9)
                    & (t - dt_cycle < ls.pdi_time_s + p.trim_s - 1e-9))
     restart = start | throttle_up
-    gs_in = jax.tree_util.tree_map(lambda a, b: jnp.where(restart, a, b), gs_start, gs)
+
+    def _initialize(g):                          # the law's initialisation where a member restarts
+        g0 = df.select_initialize(p.guidance_law, p.targets, p.flown, nav_in,
+                                  dg.rotate_by_rotation_vector(site_epoch_g, back),
+                                  dg.rotate_by_rotation_vector(down_epoch_g, back), w_g, t_s=t)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(restart, a, b), g0, g)
+
+    # computed only in the cycles where some member restarts (members.any_member)
+    gs_in = jax.lax.cond(any_member(restart), _initialize, lambda g: g, gs)
     gs_new, out = df.select_cycle(p.guidance_law, p.targets, p.flown, gs_in, nav_in,
                                   jnp.where(restart, 0.0, dt_cycle))
     # the DOI program keeps the descent guidance as it was (its phase is set by _doi_frame)
