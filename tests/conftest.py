@@ -39,5 +39,19 @@ if _COMPILE_LOG:
     monitoring.register_event_duration_secs_listener(_log_duration)
 
 
+#: the modules that take longest (compiles of whole closed loops, batches, the station), measured
+#: with ``--durations``: run first, so that under pytest-xdist (``make test``) no long module
+#: starts last while the other workers have finished
+_LONG_FIRST = ("test_run_outputs.py", "test_ascent_closed_loop.py", "test_rendezvous_closed_loop.py",
+               "test_mission.py", "test_montecarlo.py", "test_executive.py", "test_station_lgc.py",
+               "test_station_api.py", "test_descent_closed_loop.py", "test_snapshot.py",
+               "test_ascent_prelaunch.py", "test_malfunction_schedules.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(_LONG_FIRST)}
+    items.sort(key=lambda it: rank.get(it.path.name, len(rank)))     # stable: module order kept
+
+
 def pytest_runtest_setup(item):
     _current_test[0] = item.nodeid
