@@ -177,7 +177,13 @@ def chunk_function(frames_per_record: int, records_per_chunk: int) -> Callable:
 #: the IMU's random-walk σ keep the noise ``lax.cond`` (pgns/imu.py ``_noise``) a real branch:
 #: a noiseless batch skips the threefry draws instead of running them as a select in every frame.
 ELEMENTWISE_VECTORS = frozenset({"imu.gyro.angle_random_walk_rad_per_rts",
-                                 "imu.accel.velocity_random_walk_mps_per_rts"})
+                                 "imu.accel.velocity_random_walk_mps_per_rts",
+                                 # the DAP's jet tables (autopilot._tables, pair_weights,
+                                 # translation_jets): 0/1 selections, products and sums of two
+                                 # pairs; shared, a DAP cycle reduces them once for the batch
+                                 "lgc.dap.select_uv", "lgc.dap.select_xyz", "lgc.dap.couple_uv",
+                                 "lgc.dap.couple_xyz", "lgc.dap.translation_select",
+                                 "lgc.dap.jet_failed", "lgc.dap.four_jet"})
 
 
 def _vector_leaf(x) -> bool:
