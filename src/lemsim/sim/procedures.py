@@ -23,12 +23,12 @@ Procedure (``[alignment]``, :class:`lemsim.sim.scenario_alignment.AlignmentSecti
    * free fall, coarse technique (``coarse_first``, or a star that does not drift): the star is
      manoeuvred onto the cross-hair centre and marked, γ = δ = 0 (Q-31).
 
-   The manoeuvre: there is no digital autopilot yet (issue 4), so the driver sets the attitude
-   quaternion between two windows to the manoeuvre's end state — the star where the crew wants it,
-   the roll about the line of sight chosen to keep the IMU middle gimbal smallest — and keeps the
-   body rate, which then stands for the residual drift of attitude hold: the vehicle coasts
-   torque-free. (The seed's fine align is made "as the vehicle limit cycles" in attitude hold;
-   with a steady drift the star trace is a line, which crosses both hairs once.)
+   The manoeuvre: the procedure does not fly it with the DAP (``lgc/autopilot.py``); the driver
+   sets the attitude quaternion between two windows to the manoeuvre's end state — the star where
+   the crew wants it, the roll about the line of sight chosen to keep the IMU middle gimbal
+   smallest — and keeps the body rate, which then stands for the residual drift of attitude hold:
+   the vehicle coasts torque-free. (The seed's fine align is made "as the vehicle limit cycles" in
+   attitude hold; with a steady drift the star trace is a line, which crosses both hairs once.)
 3. The LGC forms S (Q-10 … Q-12) and S* (Q-32, Q-33), S** (Q-34) and the error angles (Q-35).
    Inside ``tolerance_arcsec`` on every axis: done. Otherwise coarse align (B335, L-30) when an
    angle exceeds ``coarse_threshold_deg`` (not twice running), else fine align (B399, L-31),
