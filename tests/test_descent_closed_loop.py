@@ -7,6 +7,7 @@ trigonometry, not the summary's code). A second test shows that an [lgc] section
 """
 
 import math
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -292,3 +293,25 @@ def test_mixing_removes_an_initial_altitude_error_and_the_radar_matters(landed):
     built, s0, _, _ = landed
     good_fig = descent_figures(built.params, s0, "touchdown")
     assert failed_fig.get("miss_m", np.inf) >= 5.0 * good_fig["miss_m"]
+
+
+def test_a_dispersed_hover_stays_upright_and_lands(tmp_path):
+    """Run 15 of ``benchmarks/descent_dispersed.toml`` (IMU, Isp and dry-mass dispersions) once
+    reached the vertical descent with the site 30 m off and tipped 30–68° back and forth, climbing
+    to 220 m until the DPS ran dry (5.3 % of 10,000 runs ended so): the hover's horizontal command
+    of up to 2 m/s² wants a tilt of atan(2/1.62) = 51° against lunar gravity. Limited to 0.6 m/s²
+    (≈ 20°), the hover keeps the thrust mostly vertical and the run lands."""
+    from lemsim.analysis.montecarlo import run_overrides
+    from lemsim.api import run_scenario
+
+    src = (Path(__file__).resolve().parents[1] / "benchmarks" / "descent_dispersed.toml").read_text()
+    f = tmp_path / "descent-dispersed.toml"
+    f.write_text(src.replace("chunk_records = 200", "chunk_records = 50"))   # the suite's compiled chunk
+    res = run_scenario(f, out_dir=tmp_path / "runs", write_report=False, overrides=lambda b: run_overrides(b, 15))
+    s = res.summary
+    assert s["end_reason"] == "touchdown" and s["touchdown_within_gear_limits"]
+    tel = res.telemetry
+    hover = (np.asarray(tel["lgc.phase"]) >= 3.0) & (np.asarray(tel["true.altitude_m"]) > 1.0)
+    g = 1.62
+    limit = math.degrees(math.atan(0.6 / g)) + 5.0          # the command's tilt plus the DAP's dead band and lag
+    assert hover.sum() > 20 and float(np.max(np.asarray(tel["true.tilt_deg"])[hover])) < limit

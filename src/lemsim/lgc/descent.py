@@ -188,7 +188,9 @@ class DescentTargets:
     (vertical rate loop), ``lateral_velocity_gain_per_s`` (velocity nulling),
     ``lateral_position_gain_per_s2`` (optional position hold, 0 = the seed's "velocities
     nulled" only), ``hover_capture_m`` (horizontal distance below which the lateral
-    constant-deceleration law gives way to nulling), ``max_lateral_accel_mps2``;
+    constant-deceleration law gives way to nulling), ``max_lateral_accel_mps2`` (0.6 m/s² chosen:
+    a hover tilt of atan(0.6/1.62) ≈ 20°; the earlier 2 m/s² asked for 51°, and 5 % of dispersed
+    landings tipped back and forth in the vertical descent until the DPS ran dry);
     ``hover_translate_m`` (in the vertical descent, a site farther than this is first flown to at
     constant altitude, the seed's h_des = h_now; 30 m chosen) and ``hover_translate_speed_mps``
     (the translation's speed limit, 3 m/s chosen).
@@ -412,7 +414,7 @@ def default_descent_targets(
         contact_altitude_m=_f64(contact_altitude_ft * ft),
         sink_rate_gain_per_s=_f64(0.5), lateral_velocity_gain_per_s=_f64(0.5),
         lateral_position_gain_per_s2=_f64(0.0), hover_capture_m=_f64(0.1),
-        max_lateral_accel_mps2=_f64(2.0), hover_translate_m=_f64(30.0), hover_translate_speed_mps=_f64(3.0),
+        max_lateral_accel_mps2=_f64(0.6), hover_translate_m=_f64(30.0), hover_translate_speed_mps=_f64(3.0),
         window_reference_elevation_rad=_f64(0.0), redesignation_plane_up_m=_f64(0.0),
         redesignation_project_to_sphere=_f64(1.0), redesignation_enabled=_f64(1.0),
         ftp_braking_fill=_f64(1.0), throttle=default_throttle(),
