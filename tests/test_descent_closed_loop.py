@@ -312,6 +312,7 @@ def test_a_dispersed_hover_stays_upright_and_lands(tmp_path):
     assert s["end_reason"] == "touchdown" and s["touchdown_within_gear_limits"]
     tel = res.telemetry
     hover = (np.asarray(tel["lgc.phase"]) >= 3.0) & (np.asarray(tel["true.altitude_m"]) > 1.0)
-    g = 1.62
-    limit = math.degrees(math.atan(0.6 / g)) + 5.0          # the command's tilt plus the DAP's dead band and lag
+    g = 1.62                                                  # lunar surface gravity, m/s²
+    a_max = float(res.built.params.lgc.targets.max_lateral_accel_mps2)
+    limit = math.degrees(math.atan(a_max / g)) + 5.0        # the command's tilt plus the DAP's dead band and lag
     assert hover.sum() > 20 and float(np.max(np.asarray(tel["true.tilt_deg"])[hover])) < limit
