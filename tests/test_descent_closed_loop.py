@@ -295,19 +295,28 @@ def test_mixing_removes_an_initial_altitude_error_and_the_radar_matters(landed):
     assert failed_fig.get("miss_m", np.inf) >= 5.0 * good_fig["miss_m"]
 
 
-def test_a_dispersed_hover_stays_upright_and_lands(tmp_path):
-    """Run 15 of ``benchmarks/descent_dispersed.toml`` (IMU, Isp and dry-mass dispersions) once
-    reached the vertical descent with the site 30 m off and tipped 30–68° back and forth, climbing
-    to 220 m until the DPS ran dry (5.3 % of 10,000 runs ended so): the hover's horizontal command
-    of up to 2 m/s² wants a tilt of atan(2/1.62) = 51° against lunar gravity. Limited to 0.6 m/s²
-    (≈ 20°), the hover keeps the thrust mostly vertical and the run lands."""
+@pytest.mark.parametrize("index", [15, 187])
+def test_a_dispersed_hover_stays_upright_and_lands(tmp_path, index):
+    """Runs of ``benchmarks/descent_dispersed.toml`` (IMU, Isp and dry-mass dispersions) that
+    once failed in the hover.
+
+    Run 15 reached the vertical descent with the site 30 m off and tipped 30–68° back and forth,
+    climbing to 220 m until the DPS ran dry (5.3 % of 10,000 runs ended so): the hover's
+    horizontal command of up to 2 m/s² wants a tilt of atan(2/1.62) = 51° against lunar gravity.
+    Limited to 0.6 m/s² (≈ 20°), the hover keeps the thrust mostly vertical and the run lands.
+
+    Run 187 came down to 1 cm above h_HOV slightly faster than the sink rate; the constant
+    deceleration (ḣ² − ḣ_s²)/(2 Δh) then asked for full throttle, the LEM climbed at 9 m/s, the
+    sink-rate loop asked for more than −g and the thrust was pointed below the horizon (tilt
+    120°), and it ran dry at 966 m (3 of 400 runs). With the deceleration's height bounded below
+    by |ḣ|/K_s and the hover thrust kept upward it lands."""
     from lemsim.analysis.montecarlo import run_overrides
     from lemsim.api import run_scenario
 
     src = (Path(__file__).resolve().parents[1] / "benchmarks" / "descent_dispersed.toml").read_text()
     f = tmp_path / "descent-dispersed.toml"
     f.write_text(src.replace("chunk_records = 200", "chunk_records = 50"))   # the suite's compiled chunk
-    res = run_scenario(f, out_dir=tmp_path / "runs", write_report=False, overrides=lambda b: run_overrides(b, 15))
+    res = run_scenario(f, out_dir=tmp_path / "runs", write_report=False, overrides=lambda b: run_overrides(b, index))
     s = res.summary
     assert s["end_reason"] == "touchdown" and s["touchdown_within_gear_limits"]
     tel = res.telemetry

@@ -432,11 +432,12 @@ def test_hover_vertical_constant_deceleration_and_sink():
     for k in range(5):
         rr, vv = rk4(rr, vv, acc, 0, t_arr * 0.18, 60)
         assert float(acc(0, rr, vv)[0]) == pytest.approx(expected, rel=1e-5)
-    t1 = t_arr * 0.999
+    # to 90 % of the arrival time (the last ≈ 2 m are the guard's, next test)
+    t1 = t_arr * 0.9
     r1, v1 = rk4(r, v, acc, 0, t1, 600)
     assert r1[0] - R0 == pytest.approx(h0 + hd0 * t1 + 0.5 * expected * t1 ** 2, abs=1e-4)
     assert v1[0] == pytest.approx(hd0 + expected * t1, abs=1e-5)
-    assert v1[0] == pytest.approx(hs, abs=0.01)
+    assert (r1[0] - R0 - hh) > abs(v1[0]) / float(t.sink_rate_gain_per_s)     # the guard not yet active
     # phase 4: constant sink rate loop from a perturbed rate: ḣ − ḣ_s decays as exp(−K t)
     k = float(t.sink_rate_gain_per_s)
 
@@ -446,6 +447,46 @@ def test_hover_vertical_constant_deceleration_and_sink():
 
     r4, v4 = rk4(SITE + np.array([20.0, 0, 0]), np.array([-2.0, 0.0, 0.0]), acc4, 0, 3.0, 300)
     assert v4[0] - hs == pytest.approx((-2.0 - hs) * math.exp(-k * 3.0), rel=1e-6)
+
+
+def test_hover_deceleration_is_bounded_just_above_the_hover_altitude():
+    """Within |ḣ|/K_s of h_HOV the constant deceleration is taken over that height: ḧ =
+    K_s (ḣ² − ḣ_s²) / (2|ḣ|), so d(ḣ²)/dt = −K_s (ḣ² − ḣ_s²) and the squared rate error decays
+    as exp(−K_s t) (closed form), instead of (ḣ² − ḣ_s²)/(2 Δh) → ∞ as Δh → 0 (dispersed runs
+    went to full throttle 1 cm above h_HOV, climbed and turned over)."""
+    t = D.default_descent_targets()
+    hh, hs, k = float(t.hover_altitude_m), float(t.sink_rate_mps), float(t.sink_rate_gain_per_s)
+
+    def acc(tt, rr, vv):
+        return np.asarray(hover_jit(t, D.PHASE_HOVER_APPROACH, jnp.asarray(rr), jnp.asarray(vv),
+                                    rr[0] - R0, vv[0], jnp.asarray(SITE), jnp.zeros(3)))
+
+    # 1 cm above h_HOV, 0.1 m/s faster than the sink rate: the old law asked ≈ 10 m/s² of lift
+    hd = hs - 0.1
+    r, v = SITE + np.array([hh + 0.01, 0.0, 0.0]), np.array([hd, 0.0, 0.0])
+    assert (hd ** 2 - hs ** 2) / (2 * 0.01) > 9.0
+    a = float(acc(0, r, v)[0])
+    assert a == pytest.approx(k * (hd ** 2 - hs ** 2) / (2 * abs(hd)), rel=1e-12)
+    assert 0.0 < a <= k * abs(hd - hs)
+    # the squared rate error decays at K_s while the guard holds (h stays above h_HOV here)
+    r0, v0 = SITE + np.array([hh + 1.5, 0.0, 0.0]), np.array([hs - 0.5, 0.0, 0.0])
+    r1, v1 = rk4(r0, v0, acc, 0, 1.0, 400)
+    assert r1[0] - R0 > hh
+    assert v1[0] ** 2 - hs ** 2 == pytest.approx((v0[0] ** 2 - hs ** 2) * math.exp(-k * 1.0), rel=1e-7)
+
+
+def test_hover_thrust_stays_upward_at_least_minimum_throttle():
+    """A net command more downward than gravity (a fast climb: the sink-rate loop asks ḧ < −g)
+    keeps the thrust upward at the minimum-throttle acceleration, its lateral part unchanged;
+    a command above that floor passes as a_net − g."""
+    t = D.default_descent_targets()
+    m, g = 7000.0, np.array([-1.62, 0.0, 0.0])
+    a_min = float(t.throttle.min_fraction) * float(t.throttle.rated_thrust_n) / m
+    f = jax.jit(D.hover_thrust_acceleration)
+    a = np.asarray(f(t, jnp.array([-4.0, 0.3, -0.2]), jnp.asarray(g), jnp.asarray(SITE), m))
+    np.testing.assert_allclose(a, [a_min, 0.3, -0.2], rtol=1e-12)
+    a = np.asarray(f(t, jnp.array([0.1, 0.3, -0.2]), jnp.asarray(g), jnp.asarray(SITE), m))
+    np.testing.assert_allclose(a, [1.72, 0.3, -0.2], rtol=1e-12)
 
 
 def test_hover_horizontal_constant_deceleration_to_hover_point_then_null():

@@ -610,6 +610,8 @@ def hover_to_touchdown_accel(targets: DescentTargets, phase, position_g, velocit
     s the closing speed and d the distance (cross-track velocity nulled with K_v); within
     ``hover_capture_m`` of the point, moving away, or in phase 4 — velocities nulled,
     a = −K_v v_h + K_p e. The horizontal command is limited to ``max_lateral_accel_mps2``.
+    The constant deceleration's height is taken as at least |ḣ|/K_s (the height descended in one
+    time constant of the sink-rate loop), which bounds its demand by K_s |ḣ − ḣ_s| as h → h_HOV.
     """
     up = _unit(site_g)
     v_rel = velocity_g - jnp.cross(omega_g, position_g)
@@ -636,7 +638,12 @@ def hover_to_touchdown_accel(targets: DescentTargets, phase, position_g, velocit
     a_h = a_h * jnp.minimum(1.0, targets.max_lateral_accel_mps2 / jnp.where(n_h > 0, n_h, 1.0))[..., None]
 
     hs = targets.sink_rate_mps
-    decel = constant_deceleration(altitude - targets.hover_altitude_m, altitude_rate, hs)
+    # the constant deceleration is not asked over less height than the LEM descends in one time
+    # constant of the sink-rate loop (|ḣ| / K_s): there the demand is at most the loop's own
+    # K_s |ḣ − ḣ_s|, instead of (ḣ² − ḣ_s²) / (2 Δh) growing without bound as Δh → 0 with a
+    # small rate error left (dispersed runs went to full throttle 1 cm above h_HOV and flipped)
+    dh_min = jnp.abs(altitude_rate) / targets.sink_rate_gain_per_s
+    decel = constant_deceleration(jnp.maximum(altitude - targets.hover_altitude_m, dh_min), altitude_rate, hs)
     hdd_rate = -targets.sink_rate_gain_per_s * (altitude_rate - hs)
     use_decel = (phase < PHASE_VERTICAL_DESCENT) & (altitude_rate < hs) & (altitude > targets.hover_altitude_m)
     hdd_hold = -targets.sink_rate_gain_per_s * altitude_rate            # h_des = h_now: ḣ → 0
@@ -645,6 +652,19 @@ def hover_to_touchdown_accel(targets: DescentTargets, phase, position_g, velocit
 
 
 # --- phase logic and the 2 s guidance cycle ----------------------------------------------------------
+
+def hover_thrust_acceleration(targets: DescentTargets, a_net_g, gravity_g, site_g, mass_kg):
+    """Thrust acceleration a_T = a_net − g of the hover phases (M-PD9), its component along the
+    site's up raised to at least the minimum-throttle acceleration F_min / m. A net command more
+    downward than gravity (a fast climb, the sink-rate loop asking ḧ < −g) would otherwise point
+    the thrust below the horizon and the DAP would turn the LEM over; the engine can only do its
+    minimum thrust, upward."""
+    up = _unit(site_g)
+    a_t = a_net_g - gravity_g
+    a_min = targets.throttle.min_fraction * targets.throttle.rated_thrust_n / mass_kg
+    lift = jnp.maximum(a_min - jnp.sum(a_t * up, -1), 0.0)
+    return a_t + lift[..., None] * up
+
 
 def phase_switch(targets: DescentTargets, phase, tgo, altitude):
     """Phase switches (M-PD6): 1 → 2 when T_GO ≤ 0 (the seed's "start visibility phase,
@@ -711,7 +731,8 @@ def guidance_cycle(targets: DescentTargets, state: GuidanceState, nav: NavInput,
        T_GO < (T_GO)min (M-PD5: "do not command C_i when T_GO < (T_GO)min": the last C_i are
        held and a_T keeps following the linear law with the held C_i); the attitude command is
        held below (T_GO)min too ((T_GO)min "maintains constant vehicle attitude").
-    4. Phases 3, 4: a_T = a_net − g from :func:`hover_to_touchdown_accel`. Phase 5: engine off.
+    4. Phases 3, 4: a_T = a_net − g from :func:`hover_to_touchdown_accel`, kept upward by
+       :func:`hover_thrust_acceleration`. Phase 5: engine off.
     5. Attitude (M-PD8) and throttle bands.
     """
     t = state.t_s + dt
@@ -737,7 +758,8 @@ def guidance_cycle(targets: DescentTargets, state: GuidanceState, nav: NavInput,
                                            st.omega_moon_g)
     hover = (phase == PHASE_HOVER_APPROACH) | (phase == PHASE_VERTICAL_DESCENT)
     engine_off = (phase == PHASE_TOUCHDOWN) | (phase == PHASE_INACTIVE)
-    a_t = jnp.where(powered, a_guid, jnp.where(hover, a_net_hover - nav.gravity_mps2, 0.0))
+    a_hover = hover_thrust_acceleration(targets, a_net_hover, nav.gravity_mps2, site_now, nav.mass_kg)
+    a_t = jnp.where(powered, a_guid, jnp.where(hover, a_hover, 0.0))
 
     hold = (powered & ~update) | engine_off
     f_req = nav.mass_kg * _safe_norm(a_t)

@@ -370,7 +370,7 @@ def guidance_cycle(targets: FlownTargets, state: dg.GuidanceState, nav: dg.NavIn
     engine_off = (phase == dg.PHASE_TOUCHDOWN) | (phase == dg.PHASE_INACTIVE)
     a_net_hover = dg.hover_to_touchdown_accel(dt_t, phase, nav.position_m, nav.velocity_mps, nav.altitude_m,
                                               nav.altitude_rate_mps, site_now, st.omega_moon_g)
-    a_hover = a_net_hover - nav.gravity_mps2
+    a_hover = dg.hover_thrust_acceleration(dt_t, a_net_hover, nav.gravity_mps2, site_now, nav.mass_kg)
     a_t = jnp.where(powered, a_guid, jnp.where(hover, a_hover, 0.0))
     a_dir = jnp.where(powered, a_lim, a_t)
 
