@@ -328,3 +328,42 @@ def test_no_pulse_that_would_overshoot_the_rate_error(alpha_dps2):
     assert np.all(fired == (np.abs(dw) > threshold))
     if alpha_dps2 < 10.0:                                        # the descent stage: unchanged
         assert threshold == rdb
+
+
+def test_held_target_rate_keeps_the_value_and_takes_the_derivative_of_a_linear_hold():
+    """DAP-9: the value is ω_t itself; the derivative in e is −k, in ω_t none."""
+    w, e, k = 0.01, 0.02, 0.3
+    val, tan = jax.jvp(A.held_target_rate, (w, e, k), (1.0, 0.5, 0.0))
+    assert float(val) == w
+    assert float(tan) == pytest.approx(-k * 0.5, rel=1e-15)
+
+
+@pytest.fixture(scope="module")
+def throttle_tangents():
+    """The "disturbed" hold (DPS offset torque through a 1 cm CG-estimate error), true rates and
+    the CDU rate estimate, pushed forward along the throttle (the offset torque ∝ throttle)."""
+    cases = [{**CASES["disturbed"], "use_est": jnp.asarray(u)} for u in (0.0, 1.0)]
+    batch = {k: jnp.stack([c[k] for c in cases]) for k in cases[0]}
+
+    def push(case):
+        return jax.jvp(lambda thr: simulate({**case, "throttle": thr}), (case["throttle"],), (jnp.asarray(1.0),))
+
+    out, tan = jax.jit(jax.vmap(push))(batch)
+    return [(tuple(np.asarray(o[i]) for o in out), tuple(np.asarray(t[i]) for t in tan)) for i in range(2)]
+
+
+@pytest.mark.parametrize("i", [0, 1], ids=["true_rates", "cdu_estimate"])
+def test_the_hold_derivative_balances_the_offset_torque_and_stays_bounded(throttle_tangents, i):
+    """The relay hold's derivative (DAP-9) against the torque balance of a limit cycle: the jets'
+    mean torque cancels the DPS offset torque (test above), so its derivative along the throttle
+    is minus the offset torque's; the attitude rides the dead band's edge whatever the torque, so
+    its derivative stays small. (With the parabola's own slope the tangents grew to 10³⁵ in 40 s;
+    with none, the attitude's grew without bound, 0.27 rad per unit throttle at 40 s.)"""
+    _, (de, _dw, _, dtau_dps, dtau_jets, _) = throttle_tangents[i]
+    late = slice(N_FRAMES // 2, N_FRAMES)
+    d_dps, d_jets = dtau_dps[late].mean(0), dtau_jets[late].mean(0)
+    assert np.linalg.norm(d_dps) > 100.0            # N m per unit throttle: a real sensitivity
+    assert np.linalg.norm(d_jets + d_dps) <= 0.05 * np.linalg.norm(d_dps), (d_jets, d_dps)
+    # bounded, and no larger in the last 10 s than in the 10 s before
+    tail, before = np.abs(de[-200:]).max(), np.abs(de[-400:-200]).max()
+    assert tail <= 0.05 and tail <= 1.5 * before, (tail, before)

@@ -85,6 +85,16 @@ Rate of descent (DAP-7, P66-like). Each click of the ROD switch changes the comm
 rate by ±1 ft/s; the vertical thrust acceleration is g + (ḣ_cmd − ḣ)/τ_ROD (τ_ROD = 1.5 s, the
 flown TAUROD — not in REFERENCES.md, a chosen default), and the throttle follows from the
 mass estimate and the tilt of the thrust axis from the local vertical.
+
+Derivative model (DAP-9; sensitivities only, every value unchanged). A relay hold has no useful
+derivative: the switching parabola's slope is 0 inside the dead band and infinite at its edge,
+and the linearised DAP corrects only on the cycles it fires. Forward-mode sensitivities
+(``lemsim sensitivity``, ``lincov``) take the target rate's derivative as that of a linear
+attitude hold, δω_t = −k δe with k = min(K_h, 1/(N Δt)) (``tangent_hold_gain_per_s`` K_h =
+0.3 /s; N the cycles since the axis last fired, so a pulse's correction k N Δt never exceeds 1);
+the rate error's derivative is the exact one (the pulse nulls it). :func:`held_target_rate` says
+why; docs/performance.md gives the measurements (the dispersed descent's linear-covariance
+footprint σ 34 × 34 m against the 400-run Monte Carlo's 36 × 40 m; 10⁶⁷ m before).
 """
 
 from __future__ import annotations
@@ -92,6 +102,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -174,6 +185,7 @@ class DapParams:
     translation_select: Array    # (3, 2, 16) jets whose thrust is along +axis / −axis (body X, Y, Z)
     aps_position_m: Array        # (3,) APS thrust point (body), for the offset-torque feed-forward (DAP-8)
     aps_feedforward: Array       # 1: the predicted APS offset torque is fed forward (DAP-8)
+    tangent_hold_gain_per_s: Array  # K_h of the derivative model (DAP-9), 0.3 /s; changes no value
 
     @classmethod
     def default(cls, propulsion: prop.PropulsionParams | None = None) -> "DapParams":
@@ -194,6 +206,7 @@ class DapParams:
             rod_step_mps=_f(1.0 * FT), rod_tau_s=_f(1.5), rod_max_rate_mps=_f(30.0 * FT),
             translation_select=_f(np.stack([np.stack([dirs[:, i] > 0.5, dirs[:, i] < -0.5]) for i in range(3)])),
             aps_position_m=_f(pp.aps_position_m), aps_feedforward=_f(1.0),
+            tangent_hold_gain_per_s=_f(0.3),
         )
 
 
@@ -210,13 +223,14 @@ class DapState:
     disturbance_radps2: Array    # (3,) estimated unexplained angular acceleration
     cycles: Array                # cycle counter
     feedforward_nm: Array        # (3,) the APS offset torque fed forward at the last cycle (DAP-8)
+    cycles_since_pulse: Array    # (3,) per control axis, cycles since it last fired (DAP-9)
 
 
 def dap_initial(body_from_m, omega_radps=None) -> DapState:
     z3 = jnp.zeros(3)
     return DapState(error_rad=z3, rate_error_radps=z3, jet_on_times_s=jnp.zeros(16), torque_cmd_nm=z3,
                     prev_body_from_m=_f(body_from_m), omega_est_radps=z3 if omega_radps is None else _f(omega_radps),
-                    disturbance_radps2=z3, cycles=_f(0.0), feedforward_nm=z3)
+                    disturbance_radps2=z3, cycles=_f(0.0), feedforward_nm=z3, cycles_since_pulse=z3)
 
 
 # --- DAP-1 … DAP-4 ----------------------------------------------------------------------------
@@ -258,7 +272,34 @@ def control_accelerations(p: DapParams, inertia_kgm2):
     return acc * jnp.array([1.0, -1.0]), tau
 
 
-def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0.0):
+@jax.custom_jvp
+def held_target_rate(target_rate, error, hold_gain):
+    """DAP-9: the target rate ω_t of DAP-3 as a value, with the derivative −k δe of a linear
+    attitude hold (``hold_gain`` k, 1/s) in place of the parabola's.
+
+    Exactly ``target_rate`` in value: no run changes. Only sensitivities (forward-mode derivatives,
+    ``lemsim sensitivity``) see the difference. The parabola's own derivative is useless to them:
+    0 inside the dead band, where the hold spends its time, and √(f_d α / (2 (|e| − DB))) —
+    infinite — at the edge. The linearised DAP applies a derivative only on the cycles it fires
+    and keeps what it applied until the next pulse, N cycles on, so a slope k multiplies an
+    attitude tangent by 1 − k N Δt a pulse: near the edge the whole-run tangents grew e-fold a
+    second (d touchdown time / d Isp of the dispersed descent was 10⁶³ s per m/s). With the slope
+    0 the attitude's tangent is never pulled back and leaks into the trajectory (a lincov
+    footprint 50 times the Monte Carlo's). What a relay hold does on average is keep the attitude
+    on the command; the derivative taken is that of a linear hold (:func:`phase_plane` passes
+    k = min(K_h, 1 / (N Δt)), N the cycles since the axis last fired, so that k N Δt ≤ 1)."""
+    del error, hold_gain
+    return target_rate
+
+
+@held_target_rate.defjvp
+def _held_target_rate_jvp(primals, tangents):
+    w, _, k = primals
+    _, de, _ = tangents
+    return w, -k * de
+
+
+def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0.0, cycles_since_pulse=0.0):
     """DAP-3/4/4a for one axis: (signed on-time, target rate). On-time > 0 fires the + couple;
     none below the rate dead band max(``rate_deadband_radps``, ½ α t_min) (DAP-4a).
     ``feedforward_radps2``: a known angular acceleration about the axis over the next cycle
@@ -266,7 +307,10 @@ def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0
     ex = jnp.abs(e) - p.deadband_rad
     acc_dec = jnp.where(e > 0.0, acc_plus, acc_minus)
     v = jnp.sqrt(2.0 * p.decel_fraction * jnp.maximum(acc_dec, 1e-12) * jnp.maximum(ex, 0.0))
-    w_t = jnp.where(ex > 0.0, -jnp.sign(e) * jnp.minimum(p.max_rate_radps, v), 0.0)
+    # DAP-9: a derivative of a linear hold, k N Δt ≤ 1 over the N cycles since the last pulse
+    n = jnp.maximum(cycles_since_pulse + 1.0, 1.0)
+    k_hold = jnp.minimum(p.tangent_hold_gain_per_s, 1.0 / (n * p.cycle_s))
+    w_t = held_target_rate(jnp.where(ex > 0.0, -jnp.sign(e) * jnp.minimum(p.max_rate_radps, v), 0.0), e, k_hold)
     # DAP-8: the jets fire at the start of the cycle, the disturbance d all through it; the pulse
     # that cancels d's rate change (t = ρ Δt, ρ = |d|/α) leaves the rate low for most of the cycle,
     # a mean of −½(1 − ρ) d Δt. Aiming the rate at the cycle's end at w_t + ½(1 − ρ) d Δt (the
@@ -323,7 +367,7 @@ def dap_update(params: DapParams, state: DapState, attitude_cmd_body_from_m, bod
     d_ax = matvec3(axes, solve3(inertia_est_kgm2, tau_ff))
     t_signed = []
     for a in range(3):
-        t_a, _ = phase_plane(p, e_ax[a], edot_ax[a], acc[a, 0], acc[a, 1], d_ax[a])
+        t_a, _ = phase_plane(p, e_ax[a], edot_ax[a], acc[a, 0], acc[a, 1], d_ax[a], state.cycles_since_pulse[a])
         t_signed.append(jnp.where(on, t_a, 0.0))
     t_signed = jnp.stack(t_signed)
     w = pair_weights(p, select)                                         # (3, 2, 2)
@@ -339,7 +383,8 @@ def dap_update(params: DapParams, state: DapState, attitude_cmd_body_from_m, bod
     jets = jets * (1.0 - p.jet_failed)
     gimbal = trim_command(p, cg_est_m)
     new = replace(state, error_rad=e, rate_error_radps=edot, jet_on_times_s=jets, torque_cmd_nm=torque,
-                  cycles=state.cycles + 1.0, feedforward_nm=tau_ff)
+                  cycles=state.cycles + 1.0, feedforward_nm=tau_ff,
+                  cycles_since_pulse=jnp.where(t_signed != 0.0, 0.0, state.cycles_since_pulse + 1.0))
     return new, jets, gimbal
 
 
