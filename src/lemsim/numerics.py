@@ -73,3 +73,34 @@ def _straight_through(quantiser):
 quantise_floor = _straight_through(lambda x: jnp.floor(x))
 #: ``jnp.round(x)`` (half to even) with derivative 1 (the mean slope of the staircase)
 quantise_round = _straight_through(lambda x: jnp.round(x))
+
+
+# --- switches with the derivative of their time --------------------------------------------------
+#
+# The LGC evaluates a switch condition once a cycle; a parameter that moves the condition moves the
+# switch by whole cycles (a jump), and a pathwise derivative, holding the cycle fixed, sees none of
+# it. The mean effect is the switch's time moving continuously: with the condition's margin m
+# linear over the last cycle (m_prev → m_now, zero crossed at t*), a change δm moves t* by
+# δt* = Δt δm / (m_prev − m_now), and the command held over the cycle after the switch is then, on
+# average, the new one for Δt − δt* and the old one for δt*: δx = (x_new − x_old) δm / (m_now − m_prev)
+# on top of the new command's own derivative (the saltation term of an event in a hybrid system).
+
+@jax.custom_jvp
+def event_select(on, flipped, x_on, x_off, margin_now, margin_prev):
+    """``jnp.where(on, x_on, x_off)`` in value (bit for bit), with the switch-time derivative:
+    where ``flipped`` (the selection changed at this cycle) and the margin went from
+    ``margin_prev`` to ``margin_now`` through zero (or from it), the tangent gains (x_new − x_old) δm / (m_now − m_prev)
+    (δm the tangent of ``margin_now``). ``on``/``flipped``: booleans."""
+    return jnp.where(on, x_on, x_off)
+
+
+@event_select.defjvp
+def _event_select_jvp(primals, tangents):
+    on, flipped, x_on, x_off, m_now, m_prev = primals
+    _, _, dx_on, dx_off, dm, _ = tangents
+    value = jnp.where(on, x_on, x_off)
+    crossed = flipped & (m_now * m_prev <= 0.0) & (m_now != m_prev)
+    width = jnp.where(crossed, m_now - m_prev, 1.0)
+    jump = jnp.where(on, x_on - x_off, x_off - x_on)             # x_new − x_old
+    salt = jnp.where(crossed, dm / width, 0.0)
+    return value, jnp.where(on, dx_on, dx_off) + jump * salt

@@ -47,6 +47,7 @@ import jax.numpy as jnp
 
 from lemsim import units
 from lemsim.frames import euler_to_dcm
+from lemsim.numerics import event_select
 from lemsim.pytree import pytree_dataclass, replace, static_field
 from lemsim.world import moon
 
@@ -291,6 +292,8 @@ class GuidanceState:
     # memory of the flown (1969) law, lgc/descent_flown.py; unused by sheet M's law
     frame_g: jax.Array = dataclasses.field(default_factory=lambda: jnp.eye(3))
     t_start_s: jax.Array = dataclasses.field(default_factory=lambda: jnp.zeros(()))
+    # the last cycle's required thrust (N), for the throttle switch's time derivative
+    thrust_required_prev_n: jax.Array = dataclasses.field(default_factory=lambda: jnp.zeros(()))
 
     @property
     def tgo_s(self):
@@ -576,17 +579,30 @@ def body_from_guidance(attitude_rad):
     return euler_to_dcm(attitude_rad, "YZX")
 
 
-def throttle_command(thrust_required_n, at_ftp, p: ThrottleParams):
+def ftp_switch(thrust_required_n, at_ftp, p: ThrottleParams, thrust_required_prev_n):
+    """The full-throttle switch of M-PD8: (at the FTP now, changed at this cycle, margin now,
+    margin at the last cycle). At the FTP (``at_ftp``): stay while f = F/F_rated ≥
+    ``ftp_exit_fraction``; else go there when f > ``ftp_entry_fraction``. The margins are f − the
+    threshold that applies, now and with the last cycle's F (``thrust_required_prev_n``), for the
+    switch's time derivative (:func:`lemsim.numerics.event_select`)."""
+    f = thrust_required_n / p.rated_thrust_n
+    was_ftp = at_ftp > 0.5
+    threshold = jnp.where(was_ftp, p.ftp_exit_fraction, p.ftp_entry_fraction)
+    go_ftp = jnp.where(was_ftp, f >= p.ftp_exit_fraction, f > p.ftp_entry_fraction)
+    return go_ftp, go_ftp != was_ftp, f - threshold, thrust_required_prev_n / p.rated_thrust_n - threshold
+
+
+def throttle_command(thrust_required_n, at_ftp, p: ThrottleParams, thrust_required_prev_n=0.0):
     """DPS throttle inside its bands (M-PD8). Returns (throttle fraction, thrust N, at_ftp).
 
-    Required fraction f = F/F_rated. At the FTP: stay while f ≥ ``ftp_exit_fraction``.
-    Otherwise go to the FTP when f > ``ftp_entry_fraction``; below, the throttle is
-    f clipped to [``min_fraction``, ``max_throttleable_fraction``].
+    At the FTP or not by :func:`ftp_switch`; below it the throttle is f = F/F_rated clipped to
+    [``min_fraction``, ``max_throttleable_fraction``]. ``thrust_required_prev_n`` (the last
+    cycle's F) only gives the switch the derivative of its time; the values do not depend on it.
     """
+    go_ftp, flipped, m_now, m_prev = ftp_switch(thrust_required_n, at_ftp, p, thrust_required_prev_n)
     f = thrust_required_n / p.rated_thrust_n
-    go_ftp = jnp.where(at_ftp > 0.5, f >= p.ftp_exit_fraction, f > p.ftp_entry_fraction)
-    throttle = jnp.where(go_ftp, p.ftp_fraction,
-                         jnp.clip(f, p.min_fraction, p.max_throttleable_fraction))
+    throttle = event_select(go_ftp, flipped, p.ftp_fraction, jnp.clip(f, p.min_fraction, p.max_throttleable_fraction),
+                            m_now, m_prev)
     return throttle, throttle * p.rated_thrust_n, go_ftp.astype(jnp.float64)
 
 
@@ -763,7 +779,7 @@ def guidance_cycle(targets: DescentTargets, state: GuidanceState, nav: NavInput,
 
     hold = (powered & ~update) | engine_off
     f_req = nav.mass_kg * _safe_norm(a_t)
-    throttle, thrust, at_ftp = throttle_command(f_req, state.at_ftp, targets.throttle)
+    throttle, thrust, at_ftp = throttle_command(f_req, state.at_ftp, targets.throttle, state.thrust_required_prev_n)
     throttle = jnp.where(engine_off, 0.0, throttle)
     thrust = jnp.where(engine_off, 0.0, thrust)
     # at the full-throttle position the thrust is what the DPS gives, not what was asked: steer so
@@ -774,7 +790,7 @@ def guidance_cycle(targets: DescentTargets, state: GuidanceState, nav: NavInput,
     att = jnp.where(hold, state.attitude_cmd_rad, thrust_direction_angles(a_dir))
     tgt_pos = jnp.where(powered, r_d, site_now)
     tgt_vel = jnp.where(powered, v_d, jnp.cross(st.omega_moon_g, site_now))
-    new_state = replace(st, coeffs=coeffs, attitude_cmd_rad=att, at_ftp=at_ftp)
+    new_state = replace(st, coeffs=coeffs, attitude_cmd_rad=att, at_ftp=at_ftp, thrust_required_prev_n=f_req)
     out = GuidanceOutput(phase=phase, tgo_s=jnp.where(powered, tgo, 0.0), thrust_accel_cmd_mps2=a_t,
                          thrust_cmd_n=thrust, thrust_required_n=f_req, throttle=throttle,
                          attitude_cmd_rad=att, body_from_g_cmd=body_from_guidance(att),

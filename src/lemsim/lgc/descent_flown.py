@@ -46,6 +46,7 @@ import jax
 import jax.numpy as jnp
 
 from lemsim.lgc import descent as dg
+from lemsim.numerics import event_select
 from lemsim.pytree import pytree_dataclass, replace, static_field
 from lemsim.world import moon
 
@@ -280,17 +281,21 @@ def solve_ttf(coeffs, guess_s, n: int, tol_s=1e-9):
 
 # --- FL-4: throttle --------------------------------------------------------------------------------
 
-def throttle_command(thrust_required_n, at_ftp, pad: FlownPadLoad, p: dg.ThrottleParams):
+def throttle_command(thrust_required_n, at_ftp, pad: FlownPadLoad, p: dg.ThrottleParams, thrust_required_prev_n=0.0):
     """Luminary's throttle logic with its hysteresis (FL-4). Returns (fraction, thrust N, at_ftp).
 
     Last command at the full-throttle position: stay there while the required thrust F is above
     LOWCRIT, else throttle to F. Last command throttleable: go to full throttle when F exceeds
-    HIGHCRIT, else command F. Throttleable commands are clipped to [minimum, HIGHCRIT]."""
-    go_ftp = jnp.where(at_ftp > 0.5, thrust_required_n > pad.throttle_low_n,
-                       thrust_required_n > pad.throttle_high_n)
+    HIGHCRIT, else command F. Throttleable commands are clipped to [minimum, HIGHCRIT].
+    ``thrust_required_prev_n`` (the last cycle's F) only gives the switch the derivative of its
+    time (:func:`lemsim.numerics.event_select`); the values do not depend on it."""
+    was_ftp = at_ftp > 0.5
+    threshold = jnp.where(was_ftp, pad.throttle_low_n, pad.throttle_high_n)
+    go_ftp = thrust_required_n > threshold
     frac = jnp.clip(thrust_required_n / p.rated_thrust_n, p.min_fraction,
                     pad.throttle_high_n / p.rated_thrust_n)
-    throttle = jnp.where(go_ftp, p.ftp_fraction, frac)
+    throttle = event_select(go_ftp, go_ftp != was_ftp, p.ftp_fraction, frac,
+                            thrust_required_n - threshold, thrust_required_prev_n - threshold)
     return throttle, throttle * p.rated_thrust_n, go_ftp.astype(jnp.float64)
 
 
@@ -378,7 +383,7 @@ def guidance_cycle(targets: FlownTargets, state: dg.GuidanceState, nav: dg.NavIn
     hold = zoom | engine_off
     att = jnp.where(hold, state.attitude_cmd_rad, dg.thrust_direction_angles(a_dir))
     f_req = nav.mass_kg * dg._safe_norm(a_t)
-    throttle, thrust, at_ftp = throttle_command(f_req, state.at_ftp, pad, dt_t.throttle)
+    throttle, thrust, at_ftp = throttle_command(f_req, state.at_ftp, pad, dt_t.throttle, state.thrust_required_prev_n)
     at_ftp = jnp.where(zoom, 1.0, at_ftp)                    # FLATOUT at the end of the trim period
     throttle = jnp.where(zoom, dt_t.throttle.min_fraction, throttle)
     throttle = jnp.where(engine_off, 0.0, throttle)
@@ -389,7 +394,7 @@ def guidance_cycle(targets: FlownTargets, state: dg.GuidanceState, nav: dg.NavIn
     tgt_pos = jnp.where(powered, r_tgt, site_now)
     tgt_vel = jnp.where(powered, v_tgt, jnp.cross(st.omega_moon_g, site_now))
     new_state = replace(st, tgo0_s=jnp.where(powered, t, 0.0), frame_g=jnp.where(powered, frame, state.frame_g),
-                        attitude_cmd_rad=att, at_ftp=at_ftp,
+                        attitude_cmd_rad=att, at_ftp=at_ftp, thrust_required_prev_n=f_req,
                         tgo_converged=jnp.where(powered, conv, state.tgo_converged))
     out = dg.GuidanceOutput(phase=phase, tgo_s=jnp.where(powered, t, 0.0), thrust_accel_cmd_mps2=a_dir,
                             thrust_cmd_n=thrust, thrust_required_n=f_req, throttle=throttle,
