@@ -3,7 +3,10 @@ chunk, printing after each chunk the state leaves with the largest tangents (max
 over the variables and the leaf's elements) and the propellant's.
 
     python benchmarks/tangent_growth.py SCENARIO --wrt PATH[,PATH…] [--records-per-chunk 20]
-           [--chunks 40] [--top 5]
+           [--chunks 40] [--top 5] [--watch LEAF[,LEAF…]] [--from T]
+
+``--watch`` adds the named state leaves (e.g. lem.velocity_mps) to every line; ``--from`` prints
+only the chunks that end after T seconds.
 
 A tangent growing by a constant factor per chunk is a loop whose linearisation is unstable
 (docs/performance.md, "The DAP's derivative (DAP-9)"); a bounded one that jumps at an event is
@@ -27,6 +30,8 @@ def main() -> None:
     ap.add_argument("--records-per-chunk", type=int, default=20)
     ap.add_argument("--chunks", type=int, default=40)
     ap.add_argument("--top", type=int, default=5)
+    ap.add_argument("--watch", default="")
+    ap.add_argument("--from", dest="t_from", type=float, default=-1.0)
     a = ap.parse_args()
     built = scenario.build(scenario.load(a.scenario))
     p, s, cfg = built.params, built.state, built.config
@@ -42,8 +47,13 @@ def main() -> None:
         order = np.argsort(mags)[::-1][:a.top]
         landed = float(np.asarray(tel["true.landed"])[-1]) > 0.5
         prop = float(np.max(np.abs(np.asarray(tel_tan["dps.propellant_kg"]))))
-        print(f"t = {float(np.asarray(tel['time_s'])[-1]):7.1f} s  propellant {prop:9.3g} | "
-              + "  ".join(f"{names[i]} {mags[i]:.2g}" for i in order), flush=True)
+        t = float(np.asarray(tel["time_s"])[-1])
+        watched = [w for w in a.watch.split(",") if w]
+        if t > a.t_from:
+            print(f"t = {t:7.1f} s  propellant {prop:9.3g} | "
+                  + "  ".join(f"{names[i]} {mags[i]:.2g}" for i in order)
+                  + "".join(f" | {w} {np.array2string(np.asarray(ts[names.index(w)]).ravel(), precision=3)}"
+                            for w in watched if w in names), flush=True)
         if landed:
             break
 

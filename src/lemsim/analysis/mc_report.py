@@ -169,11 +169,15 @@ def lincov_table(rows, lc) -> str:
         v = _col(rows, f)
         v = v[np.isfinite(v)]
         sm = f"{v.mean():.6g}" if v.size else "–"
-        ss = f"{v.std(ddof=1):.4g}" if v.size > 1 else "–"
+        s_sd = float(v.std(ddof=1)) if v.size > 1 else math.nan
+        ss = f"{s_sd:.4g}" if math.isfinite(s_sd) else "–"
+        ratio = sd / s_sd if math.isfinite(s_sd) and s_sd > 0.0 else math.nan
+        flag = " ⚠" if math.isfinite(ratio) and not 0.5 <= ratio <= 2.0 else ""
+        rs = f"{ratio:.3g}{flag}" if math.isfinite(ratio) else "–"
         body.append(f"<tr><td>{html.escape(f)} [{html.escape(unit_of(f))}]</td><td>{sm}</td><td>{ss}</td>"
-                    f"<td>{m:.6g}</td><td>{sd:.4g}</td><td>{v.size}</td></tr>")
+                    f"<td>{m:.6g}</td><td>{sd:.4g}</td><td>{rs}</td><td>{v.size}</td></tr>")
     head = ("<tr><th>figure</th><th>sample mean</th><th>sample σ</th><th>linear mean</th><th>linear σ</th>"
-            "<th>runs</th></tr>")
+            "<th>linear σ / sample σ</th><th>runs</th></tr>")
     excl = "".join(f"<li>{html.escape(x['name'])} ({html.escape(x['dist'])}): {html.escape(x['reason'])}</li>"
                    for x in lc.excluded)
     return ("<h2>Linear covariance</h2><p>First order, J Σ Jᵀ with J the whole-run Jacobian at the dispersions' "
@@ -181,7 +185,11 @@ def lincov_table(rows, lc) -> str:
             + html.escape(", ".join(f"{v.column} ({v.dist}, σ {v.sigma:.4g})" for v in lc.variables)) + ". "
             + ("Left out: <ul>" + excl + "</ul>" if excl else "Nothing left out. ")
             + ("The runs' noise keys (sensor noise) are not in the linear model. " if lc.noise == "per-run" else "")
-            + "lincov.json holds the covariance and the Jacobian.</p><table>" + head + "".join(body) + "</table>")
+            + "lincov.json holds the covariance and the Jacobian. ⚠: the linear σ is more than twice or less "
+            "than half the sampled one: either what the linear model leaves out (the noise, the limit "
+            "cycles) dominates that figure, or the first-order model does not describe it (on the "
+            "closed-loop descent: the touchdown attitude and horizontal speed, docs/performance.md; "
+            "benchmarks/lincov_vs_montecarlo.py tells the two apart).</p><table>" + head + "".join(body) + "</table>")
 
 
 def report(rows, meta: dict, built, staging: Path, target: Path, lc=None) -> Path:
