@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import lemsim
+from lemsim.analysis import sensitivity as sens
 from lemsim.analysis.summary import descent_figures
 from lemsim.sim import scenario
 from lemsim.sim.run import RunConfig, run
@@ -325,3 +326,29 @@ def test_a_dispersed_hover_stays_upright_and_lands(tmp_path, index):
     a_max = float(res.built.params.lgc.targets.max_lateral_accel_mps2)
     limit = math.degrees(math.atan(a_max / g)) + 5.0        # the command's tilt plus the DAP's dead band and lag
     assert hover.sum() > 20 and float(np.max(np.asarray(tel["true.tilt_deg"])[hover])) < limit
+
+
+def test_the_closed_loop_descent_moves_its_touchdown_by_a_pipa_bias_as_its_navigation_drifts(landed):
+    """The whole closed-loop descent (LGC, landing radar, DAP; the default ``descent``)
+    differentiated w.r.t. two horizontal PIPA biases b. The landing radar corrects the LGC's
+    velocity but not its horizontal position, so the LGC's position error grows as b t²/2 until the
+    radar's velocity updates stop its velocity error: the LGC flies its wrong position to the site
+    and the touchdown moves by |d miss / d b| = t_v²/2, t_v between the radar's first velocity-good
+    time and the time its velocity weight reaches ½ (both from the run's telemetry); the other
+    horizontal direction does not move (< 5 %). (Before the DAP's derivative model, DAP-9, this
+    Jacobian was ≈ 10⁶⁷.)"""
+    built, _, reason, tel = landed
+    assert reason == "touchdown"
+    result = sens.sensitivity(built, "imu.accel.bias_mps2[1],imu.accel.bias_mps2[2]")
+    assert result.end_reason == "touchdown"
+    t = np.asarray(tel["time_s"])
+    t_good = t[np.argmax(np.asarray(tel["lr.velocity_good"]) > 0.5)]
+    t_half = t[np.argmax(np.asarray(tel["lr.w_v"]) >= 0.5)]
+    assert 300.0 < t_good < t_half < result.end_time_s
+    lo, hi = t_good ** 2 / 2.0, t_half ** 2 / 2.0
+    down, cross = result.figures.index("miss_downrange_m"), result.figures.index("miss_crossrange_m")
+    jac = result.jacobian
+    # bias y → crossrange, bias z → downrange (the landing-site REFSMMAT: x up, y cross, z downrange)
+    for along, other, j in ((cross, down, 0), (down, cross, 1)):
+        assert lo <= abs(jac[along, j]) <= hi, (j, jac[:, j], lo, hi)
+        assert abs(jac[other, j]) <= 0.05 * abs(jac[along, j]), (j, jac[:, j])

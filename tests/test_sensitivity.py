@@ -131,30 +131,3 @@ def test_dependence_follows_jax_symbolic_zeros_through_control_flow():
     assert sens._dependence(jaxpr, [True, False, False, False]) == [False, False, False, False, False, False, True,
                                                                      False, False]
 
-
-def test_the_closed_loop_descent_moves_its_touchdown_by_a_pipa_bias_as_its_navigation_drifts():
-    """The whole closed-loop descent (LGC, landing radar, DAP; ``benchmarks/descent_dispersed.toml``)
-    differentiated w.r.t. two horizontal PIPA biases b. The landing radar corrects the LGC's
-    velocity but not its horizontal position, so the LGC's position error grows as b t²/2 until the
-    radar's velocity updates stop its velocity error: the LGC flies its wrong position to the site
-    and the touchdown moves by |d miss / d b| = t_v²/2, t_v between the radar's first velocity-good
-    time and the time its velocity weight reaches ½ (both from the run's telemetry); the other
-    horizontal direction does not move (< 5 %). (Before the DAP's derivative model, DAP-9, this
-    Jacobian was ≈ 10⁶⁷.)"""
-    path = Path(__file__).parents[1] / "benchmarks" / "descent_dispersed.toml"
-    built = scenario.build(scenario.load(str(path)))
-    result = sens.sensitivity(built, "imu.accel.bias_mps2[1],imu.accel.bias_mps2[2]")
-    assert result.end_reason == "touchdown"
-    _, reason, tel = run(built.params, built.state, built.config)
-    assert reason == "touchdown"
-    t = np.asarray(tel["time_s"])
-    t_good = t[np.argmax(np.asarray(tel["lr.velocity_good"]) > 0.5)]
-    t_half = t[np.argmax(np.asarray(tel["lr.w_v"]) >= 0.5)]
-    assert 300.0 < t_good < t_half < result.end_time_s
-    lo, hi = t_good ** 2 / 2.0, t_half ** 2 / 2.0
-    down, cross = result.figures.index("miss_downrange_m"), result.figures.index("miss_crossrange_m")
-    jac = result.jacobian
-    # bias y → crossrange, bias z → downrange (the landing-site REFSMMAT: x up, y cross, z downrange)
-    for along, other, j in ((cross, down, 0), (down, cross, 1)):
-        assert lo <= abs(jac[along, j]) <= hi, (j, jac[:, j], lo, hi)
-        assert abs(jac[other, j]) <= 0.05 * abs(jac[along, j]), (j, jac[:, j])
