@@ -55,8 +55,8 @@ def test_the_switch_derivative_is_the_continuous_time_one_and_the_values_are_unc
 
 
 def test_no_switch_derivative_without_a_sign_change_of_the_margin():
-    """A selection that flips without its margin crossing zero (e.g. the first cycle, with no
-    last margin) gets only the selected branch's derivative."""
+    """A selection that flips while its margin does not cross zero (both margins of one sign)
+    gets only the selected branch's derivative."""
     val, tan = jax.jvp(lambda m: event_select(jnp.asarray(True), jnp.asarray(True), 3.0 * m, 1.0, m, 0.5),
                        (0.2,), (1.0,))
     assert float(val) == pytest.approx(0.6) and float(tan) == pytest.approx(3.0)

@@ -130,4 +130,3 @@ def test_dependence_follows_jax_symbolic_zeros_through_control_flow():
                                                                      False, True]
     assert sens._dependence(jaxpr, [True, False, False, False]) == [False, False, False, False, False, False, True,
                                                                      False, False]
-

@@ -89,8 +89,9 @@ quantise_round = _straight_through(lambda x: jnp.round(x))
 def event_select(on, flipped, x_on, x_off, margin_now, margin_prev):
     """``jnp.where(on, x_on, x_off)`` in value (bit for bit), with the switch-time derivative:
     where ``flipped`` (the selection changed at this cycle) and the margin went from
-    ``margin_prev`` to ``margin_now`` through zero (or from it), the tangent gains (x_new − x_old) δm / (m_now − m_prev)
-    (δm the tangent of ``margin_now``). ``on``/``flipped``: booleans."""
+    ``margin_prev`` to ``margin_now`` through zero (or from it), the tangent gains
+    (x_new − x_old) δm / (m_now − m_prev), δm the tangent of ``margin_now``. ``on``, ``flipped``:
+    booleans."""
     return jnp.where(on, x_on, x_off)
 
 

@@ -308,7 +308,7 @@ def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0
     acc_dec = jnp.where(e > 0.0, acc_plus, acc_minus)
     v = jnp.sqrt(2.0 * p.decel_fraction * jnp.maximum(acc_dec, 1e-12) * jnp.maximum(ex, 0.0))
     # DAP-9: a derivative of a linear hold, k N Δt ≤ 1 over the N cycles since the last pulse
-    n = jnp.maximum(cycles_since_pulse + 1.0, 1.0)
+    n = cycles_since_pulse + 1.0
     k_hold = jnp.minimum(p.tangent_hold_gain_per_s, 1.0 / (n * p.cycle_s))
     w_t = held_target_rate(jnp.where(ex > 0.0, -jnp.sign(e) * jnp.minimum(p.max_rate_radps, v), 0.0), e, k_hold)
     # DAP-8: the jets fire at the start of the cycle, the disturbance d all through it; the pulse
