@@ -112,3 +112,33 @@ def test_a_damaged_entry_is_compiled_again(folder):
     out = again(jnp.ones(5) * 4.0, jnp.ones(5))
     assert again.hits == 0 and again.misses == 1
     np.testing.assert_array_equal(np.asarray(out[0]), np.full(5, 1.0))
+
+
+def test_prefetch_loads_the_last_runs_executables_in_a_thread_and_a_stale_list_only_costs_a_load(folder):
+    """remember() lists what this process read or wrote; prefetch() with the same tag starts
+    those loads in the background thread, and a look-up takes the loaded executable (a hit, no
+    trace) with the bits of plain jax.jit. An entry removed since is skipped; a list of another
+    tag is not read."""
+    jax.clear_caches()
+    x, y = jnp.linspace(0.5, 3.0, 9), jnp.arange(9.0)
+    jitcache._used.clear()
+    jitcache.CachedFunction(_f)(x, y)                      # written
+    jitcache.CachedFunction(_f)(x[:4], y[:4])              # another entry, removed below
+    assert len(jitcache._used) == 2
+    jitcache.remember("tag-a")
+    small = folder / jitcache._used[1]
+    small.unlink()
+    jitcache._used.clear()
+    assert jitcache.prefetch("tag-b") == 0                 # no list for another tag
+    assert jitcache.prefetch("tag-a") == 1                 # the removed entry is skipped
+    (name,) = jitcache._pending
+    jitcache._pending[name].result(timeout=60)             # loaded in the thread
+    fresh = jitcache.CachedFunction(_f)
+    _traces.clear()
+    got = fresh(x, y)
+    assert fresh.hits == 1 and fresh.misses == 0 and not jitcache._pending
+    assert not any("_f" in n for n in _traces), _traces
+    expected = jax.jit(_f)(x, y)
+    for a, b in zip(expected, got):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert jitcache._used == [name]

@@ -58,6 +58,10 @@ def run(scenario: str = typer.Argument(None, help="Built-in scenario name or a T
         resume: Path = typer.Option(None, "--resume", help="Continue the run saved in this snapshot file "
                                                            "(into OUT/<scenario>-from-t<SECONDS>/).")):
     """Run a scenario closed-loop and write telemetry, summary, resolved scenario and report."""
+    from lemsim import jitcache
+
+    tag = _run_tag(scenario, resume, no_report)
+    jitcache.prefetch(tag)             # the last such run's executables load while the rest imports
     from lemsim.api import OutputError, prepare_output, resumed_name, run_scenario
     from lemsim.lgc.alignment import AlignmentRefused
     from lemsim.sim import scenario as scenario_mod
@@ -125,7 +129,24 @@ def run(scenario: str = typer.Argument(None, help="Built-in scenario name or a T
     console.print(f"outputs in {result.out_dir}/:")
     for f in result.files:
         console.print(f"  {f.name}", soft_wrap=True, highlight=False)
+    jitcache.remember(tag)
     raise typer.Exit(code)
+
+
+def _run_tag(scenario: str | None, resume: Path | None, no_report: bool) -> str:
+    """What names a `lemsim run` for lemsim.jitcache's prefetch list: its arguments, and the
+    contents of the scenario or snapshot file it reads (a built-in name is covered by the code
+    fingerprint)."""
+    import hashlib
+
+    source = resume if resume is not None else scenario
+    digest = ""
+    if source is not None and Path(source).is_file():
+        try:
+            digest = hashlib.sha256(Path(source).read_bytes()).hexdigest()
+        except OSError:
+            pass
+    return repr(("run", scenario or "descent", str(resume), no_report, digest))
 
 
 @app.command()

@@ -24,10 +24,19 @@ The cache lives in ``<lemsim cache>/jit`` beside JAX's (``LEMSIM_JAX_CACHE``), o
 ``jax.jit``. The newest ``MAX_ENTRIES`` files are kept. The test suite runs with it off
 (tests/conftest.py): a miss costs a serialisation and a write, and the suite compiles hundreds of
 distinct executables; tests/test_jitcache.py turns it on.
+
+Deserialising a large executable takes seconds (the closed loop's chunk: ≈ 2.5 s) but releases
+the GIL. :func:`prefetch` starts loading, in a background thread, the executables that the last
+process with the same *tag* (a command line, say) used, the largest first, while the process
+imports, loads and builds; :func:`remember` writes that list at the end of a run. A look-up
+takes a prefetched executable if its load has started, and otherwise reads the file itself. The
+list only orders work: every executable is still found by its key, so a stale list costs a wasted
+load, never a wrong result.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import hashlib
 import io
@@ -102,6 +111,76 @@ def call_key(name: str, static: Any, args) -> tuple[str, jax.tree_util.PyTreeDef
     return h.hexdigest(), tree
 
 
+_used: list[str] = []              # cache files this process read or wrote, in the order it did
+_pending: dict[str, concurrent.futures.Future] = {}   # file name -> its load in the prefetch thread
+_prefetcher: concurrent.futures.ThreadPoolExecutor | None = None
+
+
+def _list_path(tag: str) -> Path | None:
+    folder = cache_dir()
+    if folder is None:
+        return None
+    h = hashlib.sha256(repr((code_fingerprint(), tag)).encode()).hexdigest()
+    return folder / f"{h}.prefetch"
+
+
+def prefetch(tag: str) -> int:
+    """Start loading, in one background thread, the executables that the last process which
+    called :func:`remember` with this ``tag`` (and the same code) used; returns how many. A no-op
+    when the cache is off or no list exists."""
+    global _prefetcher
+    path = _list_path(tag)
+    if path is None or not path.is_file():
+        return 0
+    try:
+        names = [n for n in path.read_text().split() if n.endswith(".jitcache") and "/" not in n]
+    except OSError:
+        return 0
+    folder = path.parent
+    sizes = {}
+    for name in names:
+        try:
+            sizes[name] = (folder / name).stat().st_size
+        except OSError:
+            pass
+    # largest first: the process reads what the thread has not started itself, so the small
+    # executables it needs early do not wait behind the chunk's seconds-long load
+    names = sorted(sizes, key=sizes.get, reverse=True)
+    if _prefetcher is None:
+        _prefetcher = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="lemsim-prefetch")
+    queued = 0
+    for name in names:
+        if name not in _pending:
+            _pending[name] = _prefetcher.submit(_read, folder / name)
+            queued += 1
+    return queued
+
+
+def remember(tag: str) -> None:
+    """Write the executables this process used (read or written), for :func:`prefetch`."""
+    path = _list_path(tag)
+    if path is None or not _used:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile("w", dir=path.parent, delete=False, suffix=".tmp") as f:
+            f.write("\n".join(dict.fromkeys(_used)) + "\n")
+        os.replace(f.name, path)
+        lists = sorted(path.parent.glob("*.prefetch"), key=lambda p: p.stat().st_mtime)
+        for old in lists[:-MAX_ENTRIES]:
+            old.unlink(missing_ok=True)
+    except OSError:
+        pass
+
+
+def _load(path: Path):
+    """The executable in ``path``: the prefetch thread's if its load has started, else read now."""
+    fut = _pending.pop(path.name, None)
+    if fut is not None and not fut.cancel():
+        return fut.result()
+    return _read(path)
+
+
 def _read(path: Path):
     from jax.experimental import serialize_executable
 
@@ -159,7 +238,8 @@ def _count_compiles(event: str, duration: float, **kwargs) -> None:
 jax.monitoring.register_event_duration_secs_listener(_count_compiles)
 
 
-def _write(path: Path, compiled, captured: list[tuple[Any, bytes]]) -> None:
+def _write(path: Path, compiled, captured: list[tuple[Any, bytes]]) -> bool:
+    """Write the executable to ``path``; True if it was written."""
     from jax.experimental import serialize_executable
 
     class Pickler(serialize_executable._JaxPjrtPickler):
@@ -171,7 +251,7 @@ def _write(path: Path, compiled, captured: list[tuple[Any, bytes]]) -> None:
 
     try:
         if compiled._params.const_args:
-            return                           # constants outside the executable: not serialisable
+            return False                     # constants outside the executable: not serialisable
         unloaded = compiled._executable._unloaded_executable
         args_info_flat, in_tree = jax.tree_util.tree_flatten(compiled.args_info)
         with io.BytesIO() as f:
@@ -179,7 +259,7 @@ def _write(path: Path, compiled, captured: list[tuple[Any, bytes]]) -> None:
             payload = f.getvalue()
         data = _FORMAT + zlib.compress(pickle.dumps((payload, in_tree, compiled.out_tree)), 1)
     except Exception:  # noqa: BLE001 - an executable that cannot be serialised stays in memory only
-        return
+        return False
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=path.parent, delete=False, suffix=".tmp") as f:
@@ -189,7 +269,8 @@ def _write(path: Path, compiled, captured: list[tuple[Any, bytes]]) -> None:
         for old in entries[:-MAX_ENTRIES]:
             old.unlink(missing_ok=True)
     except OSError:  # read-only or full disk: the run goes on without it
-        pass
+        return False
+    return True
 
 
 class CachedFunction:
@@ -226,12 +307,13 @@ class CachedFunction:
         path = None if folder is None else folder / f"{key}.jitcache"
         if path is not None and path.is_file() and not self._skip_disk:
             try:
-                found = _read(path)
+                found = _load(path)
             except Exception:  # noqa: BLE001 - a damaged or foreign entry: compile again
                 found = None
             if found is not None:
                 self.hits += 1
                 self._from_disk.add(found)
+                _used.append(path.name)
         if found is None:
             before = _compiles[0]
             with _CapturedBytes() as captured:
@@ -241,8 +323,8 @@ class CachedFunction:
                 # An executable JAX had in memory already may have come from its persistent
                 # cache earlier in the process (its bytes not captured): not written, since its
                 # copy would not load. It is written by the next process that needs it.
-                if _compiles[0] > before:
-                    _write(path, found, captured.found)
+                if _compiles[0] > before and _write(path, found, captured.found):
+                    _used.append(path.name)
         self._memory[(tree, types)] = found
         return found
 
