@@ -39,9 +39,16 @@ LOADS = (8_000.0, 2_376.0, 287.0)  # DPS, APS, RCS propellant (kg)
 QUAD_R = 2.36                     # quad radius in the Y–Z plane (m), propulsion default
 
 
-def _case(rotvec=(0, 0, 0), uv=1.0, use_est=0.0, throttle=0.0, cg_err=(0, 0, 0)):
+def _case(rotvec=(0, 0, 0), uv=1.0, use_est=0.0, throttle=0.0, cg_err=(0, 0, 0), cmd_pitch=0.0):
     return dict(rotvec=jnp.asarray(rotvec, jnp.float64), uv=jnp.asarray(uv), use_est=jnp.asarray(use_est),
-                throttle=jnp.asarray(throttle), cg_err=jnp.asarray(cg_err, jnp.float64))
+                throttle=jnp.asarray(throttle), cg_err=jnp.asarray(cg_err, jnp.float64),
+                cmd_pitch=jnp.asarray(cmd_pitch, jnp.float64))
+
+
+def _pitch(a):
+    """Rotation about body Y by ``a`` (exactly the identity at 0, differentiable there)."""
+    c, s = jnp.cos(a), jnp.sin(a)
+    return jnp.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
 
 
 def simulate(case):
@@ -50,8 +57,8 @@ def simulate(case):
     dp = replace(DP, uv_axes=case["uv"])
     r0 = jnp.array([RADIUS_M + 15_000.0, 0.0, 0.0])
     v0 = jnp.array([0.0, 1_680.0, 0.0])
-    cmd = jnp.eye(3)
-    g0 = frame_rotation(case["rotvec"]) @ cmd          # body = command turned by rotvec
+    g0 = frame_rotation(case["rotvec"])                # body = the unpitched command turned by rotvec
+    cmd = _pitch(case["cmd_pitch"])
     s = dynamics.RigidState(r0, v0, frames.dcm_to_quat(g0), jnp.zeros(3), *map(jnp.asarray, LOADS))
     mp0 = M.mass_properties(MASS, *map(jnp.asarray, LOADS), 0.0)
     gim0 = A.trim_command(dp, mp0.cg_m + case["cg_err"])
@@ -330,12 +337,64 @@ def test_no_pulse_that_would_overshoot_the_rate_error(alpha_dps2):
         assert threshold == rdb
 
 
-def test_held_target_rate_keeps_the_value_and_takes_the_derivative_of_a_linear_hold():
-    """DAP-9: the value is ω_t itself; the derivative in e is −k, in ω_t none."""
-    w, e, k = 0.01, 0.02, 0.3
-    val, tan = jax.jvp(A.held_target_rate, (w, e, k), (1.0, 0.5, 0.0))
-    assert float(val) == w
-    assert float(tan) == pytest.approx(-k * 0.5, rel=1e-15)
+def test_the_on_time_keeps_the_relays_value_and_takes_a_linear_controllers_derivative():
+    """DAP-9: the signed on-time is the relay's (none inside both dead bands; the pulse that nulls
+    the rate error outside them), its derivative −(k_p δe + k_r δė) Δt / ᾱ on either side."""
+    acc_p, acc_m = 4.0 * DEG, 3.0 * DEG
+    kp, kr, dt = float(DP.tangent_attitude_gain_per_s2), float(DP.tangent_rate_gain_per_s), float(DP.cycle_s)
+    for e, edot, fires in ((0.1 * DEG, 0.02 * DEG, False), (0.1 * DEG, -0.3 * DEG, True)):
+        (t, _), (dt_, _) = jax.jvp(lambda e_, w_: A.phase_plane(DP, e_, w_, acc_p, acc_m),
+                                   (jnp.asarray(e), jnp.asarray(edot)), (jnp.asarray(1.0), jnp.asarray(0.5)))
+        if fires:                       # Δω = −ė (ω_t 0 inside the attitude dead band) at α₊
+            assert float(t) == pytest.approx(max(-edot / acc_p, float(DP.min_impulse_s)), rel=1e-12)
+        else:
+            assert float(t) == 0.0
+        assert float(dt_) == pytest.approx(-(kp * 1.0 + kr * 0.5) * dt / (0.5 * (acc_p + acc_m)), rel=1e-12)
+
+
+def test_a_jet_that_does_not_fire_takes_the_couples_symmetric_derivative():
+    """DAP-9: with no pulse the jets' derivative is +½ δt on the + couple and −½ δt on the −, so
+    the torque's derivative is that of δt on one couple (opposite couples) and the propellant's 0."""
+    uses = jnp.zeros((6, 16)).at[2, jnp.array([1, 5])].set(1.0).at[3, jnp.array([2, 6])].set(1.0)  # axis 1
+    _, d = jax.jvp(A.jets_through_zero, (jnp.zeros(16), jnp.zeros(3), uses),
+                   (jnp.zeros(16), jnp.array([0.0, 0.04, 0.0]), jnp.zeros((6, 16))))
+    d = np.asarray(d)
+    np.testing.assert_array_equal(d[[1, 5]], 0.02)
+    np.testing.assert_array_equal(d[[2, 6]], -0.02)
+    assert np.count_nonzero(d) == 4 and d.sum() == 0.0
+    # a jet that fires keeps its own derivative
+    _, d2 = jax.jvp(A.jets_through_zero, (jnp.zeros(16).at[1].set(0.03), jnp.zeros(3), uses),
+                    (jnp.zeros(16).at[1].set(7.0), jnp.array([0.0, 0.04, 0.0]), jnp.zeros((6, 16))))
+    assert float(d2[1]) == 7.0 and float(d2[5]) == 0.02
+
+
+@pytest.fixture(scope="module")
+def command_step():
+    """The disturbed hold on the CDU rate estimate: the derivative along the commanded pitch, and
+    two runs of the values at command pitch 0 and 0.5°."""
+    base = {**CASES["disturbed"], "use_est": jnp.asarray(1.0)}
+
+    def push(case):
+        return jax.jvp(lambda a: simulate({**case, "cmd_pitch": a}), (case["cmd_pitch"],), (jnp.asarray(1.0),))
+
+    (_, tan) = jax.jit(push)(base)
+    runs = jax.jit(jax.vmap(simulate))({k: jnp.stack([v, v]) for k, v in base.items()} | {
+        "cmd_pitch": jnp.array([0.0, 0.5 * DEG])})
+    return np.asarray(tan[0]), [np.asarray(runs[0][i]) for i in range(2)]
+
+
+def test_the_mean_attitude_follows_the_command_as_the_limit_cycle_does(command_step):
+    """A step of the command: the limit cycle moves with it, so the attitude error's mean over the
+    last 20 s is the same at 0 and 0.5° (the values: two runs); its derivative (DAP-9) starts at
+    ∓1 per unit pitch and settles to 0 within a few seconds, as a ω = 1.5 rad/s, ζ = 0.8 loop does
+    (with the relay's own derivative the attitude followed only from pulse to pulse)."""
+    de, (e0, e1) = command_step
+    late = slice(N_FRAMES // 2, N_FRAMES)
+    shift = np.abs(e1[late].mean(0) - e0[late].mean(0))
+    assert shift.max() < 0.1 * (0.5 * DEG), shift / DEG          # the values: the cycle moved with it
+    assert abs(abs(de[0, 1]) - 1.0) < 0.05                         # the first frame: the body has not moved
+    settled = np.abs(de[int(6.0 / DT):, 1])
+    assert settled.max() < 0.05, settled.max()                     # within 6 s, and it stays there
 
 
 @pytest.fixture(scope="module")
@@ -358,7 +417,8 @@ def test_the_hold_derivative_balances_the_offset_torque_and_stays_bounded(thrott
     mean torque cancels the DPS offset torque (test above), so its derivative along the throttle
     is minus the offset torque's; the attitude rides the dead band's edge whatever the torque, so
     its derivative stays small. (With the parabola's own slope the tangents grew to 10³⁵ in 40 s;
-    with none, the attitude's grew without bound, 0.27 rad per unit throttle at 40 s.)"""
+    with no attitude derivative, the attitude's grew without bound, 0.27 rad per unit throttle at
+    40 s.)"""
     _, (de, _dw, _, dtau_dps, dtau_jets, _) = throttle_tangents[i]
     late = slice(N_FRAMES // 2, N_FRAMES)
     d_dps, d_jets = dtau_dps[late].mean(0), dtau_jets[late].mean(0)

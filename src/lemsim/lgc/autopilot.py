@@ -87,14 +87,21 @@ flown TAUROD — not in REFERENCES.md, a chosen default), and the throttle follo
 mass estimate and the tilt of the thrust axis from the local vertical.
 
 Derivative model (DAP-9; sensitivities only, every value unchanged). A relay hold has no useful
-derivative: the switching parabola's slope is 0 inside the dead band and infinite at its edge,
-and the linearised DAP corrects only on the cycles it fires. Forward-mode sensitivities
-(``lemsim sensitivity``, ``lincov``) take the target rate's derivative as that of a linear
-attitude hold, δω_t = −k δe with k = min(K_h, 1/(N Δt)) (``tangent_hold_gain_per_s`` K_h =
-0.3 /s; N the cycles since the axis last fired, so a pulse's correction k N Δt never exceeds 1);
-the rate error's derivative is the exact one (the pulse nulls it). :func:`held_target_rate` says
-why; docs/performance.md gives the measurements (the dispersed descent's linear-covariance
-footprint σ 34 × 34 m against the 400-run Monte Carlo's 36 × 40 m; 10⁶⁷ m before).
+derivative: the switching parabola's slope is 0 inside the dead band and infinite at its edge, a
+cycle that does not fire has on-time 0 whatever its error, and a pulse's derivative is applied
+only on the cycles it fires. What the hold does on average is keep the mean attitude on the
+command (the limit cycle moves with it). Forward-mode sensitivities (``lemsim sensitivity``,
+``lincov``) therefore take as each axis's signed on-time derivative that of a linear controller
+acting every cycle, fired or not, δt = −(k_p δe + k_r δė + δd) Δt / ᾱ (ᾱ the mean of the two
+couples' accelerations, δd the feed-forward's derivative; ``tangent_attitude_gain_per_s2`` k_p
+= 2.25 /s², ``tangent_rate_gain_per_s`` k_r = 2.4 /s: ω = 1.5 rad/s, ζ = 0.8), and a jet that
+does not fire the symmetric derivative of the couples, +½ δt on the + couple's jets and −½ δt on
+the − couple's (the torque of δt either way; the executive's jet chain passes it through zero
+on-time: ``sim/step.py``). :func:`mean_on_time` and :func:`jets_through_zero` say why;
+docs/performance.md gives the measurements against the 400-run Monte Carlo of the dispersed
+descent (footprint σ 33.9 × 34.2 m against 36.0 × 40.0; touchdown tilt 0.010° and horizontal
+speed 0.006 m/s against fits of 0.026° and 0.017 m/s, where a slower hold model gave 0.60° and
+0.45 m/s).
 """
 
 from __future__ import annotations
@@ -185,7 +192,8 @@ class DapParams:
     translation_select: Array    # (3, 2, 16) jets whose thrust is along +axis / −axis (body X, Y, Z)
     aps_position_m: Array        # (3,) APS thrust point (body), for the offset-torque feed-forward (DAP-8)
     aps_feedforward: Array       # 1: the predicted APS offset torque is fed forward (DAP-8)
-    tangent_hold_gain_per_s: Array  # K_h of the derivative model (DAP-9), 0.3 /s; changes no value
+    tangent_attitude_gain_per_s2: Array  # k_p of the derivative model (DAP-9), 2.25 /s²; changes no value
+    tangent_rate_gain_per_s: Array       # k_r of the derivative model (DAP-9), 2.4 /s; changes no value
 
     @classmethod
     def default(cls, propulsion: prop.PropulsionParams | None = None) -> "DapParams":
@@ -206,7 +214,7 @@ class DapParams:
             rod_step_mps=_f(1.0 * FT), rod_tau_s=_f(1.5), rod_max_rate_mps=_f(30.0 * FT),
             translation_select=_f(np.stack([np.stack([dirs[:, i] > 0.5, dirs[:, i] < -0.5]) for i in range(3)])),
             aps_position_m=_f(pp.aps_position_m), aps_feedforward=_f(1.0),
-            tangent_hold_gain_per_s=_f(0.3),
+            tangent_attitude_gain_per_s2=_f(2.25), tangent_rate_gain_per_s=_f(2.4),
         )
 
 
@@ -223,14 +231,13 @@ class DapState:
     disturbance_radps2: Array    # (3,) estimated unexplained angular acceleration
     cycles: Array                # cycle counter
     feedforward_nm: Array        # (3,) the APS offset torque fed forward at the last cycle (DAP-8)
-    cycles_since_pulse: Array    # (3,) per control axis, cycles since it last fired (DAP-9)
 
 
 def dap_initial(body_from_m, omega_radps=None) -> DapState:
     z3 = jnp.zeros(3)
     return DapState(error_rad=z3, rate_error_radps=z3, jet_on_times_s=jnp.zeros(16), torque_cmd_nm=z3,
                     prev_body_from_m=_f(body_from_m), omega_est_radps=z3 if omega_radps is None else _f(omega_radps),
-                    disturbance_radps2=z3, cycles=_f(0.0), feedforward_nm=z3, cycles_since_pulse=z3)
+                    disturbance_radps2=z3, cycles=_f(0.0), feedforward_nm=z3)
 
 
 # --- DAP-1 … DAP-4 ----------------------------------------------------------------------------
@@ -273,33 +280,32 @@ def control_accelerations(p: DapParams, inertia_kgm2):
 
 
 @jax.custom_jvp
-def held_target_rate(target_rate, error, hold_gain):
-    """DAP-9: the target rate ω_t of DAP-3 as a value, with the derivative −k δe of a linear
-    attitude hold (``hold_gain`` k, 1/s) in place of the parabola's.
+def mean_on_time(on_time, error, rate_error, feedforward, acc, attitude_gain, rate_gain, cycle):
+    """DAP-9: an axis's signed on-time as a value, with the derivative of a linear controller
+    that acts every cycle, δt = −(k_p δe + k_r δė + δd) Δt / ᾱ, in place of the relay's.
 
-    Exactly ``target_rate`` in value: no run changes. Only sensitivities (forward-mode derivatives,
-    ``lemsim sensitivity``) see the difference. The parabola's own derivative is useless to them:
-    0 inside the dead band, where the hold spends its time, and √(f_d α / (2 (|e| − DB))) —
-    infinite — at the edge. The linearised DAP applies a derivative only on the cycles it fires
-    and keeps what it applied until the next pulse, N cycles on, so a slope k multiplies an
-    attitude tangent by 1 − k N Δt a pulse: near the edge the whole-run tangents grew e-fold a
-    second (d touchdown time / d Isp of the dispersed descent was 10⁶³ s per m/s). With the slope
-    0 the attitude's tangent is never pulled back and leaks into the trajectory (a lincov
-    footprint 50 times the Monte Carlo's). What a relay hold does on average is keep the attitude
-    on the command; the derivative taken is that of a linear hold (:func:`phase_plane` passes
-    k = min(K_h, 1 / (N Δt)), N the cycles since the axis last fired, so that k N Δt ≤ 1)."""
-    del error, hold_gain
-    return target_rate
+    Exactly ``on_time`` in value: no run changes. The relay's own derivative is useless to
+    sensitivities: a cycle that does not fire has on-time 0 and derivative 0 whatever its error,
+    and one that fires nulls the rate error's derivative and holds it until the next pulse, so
+    the attitude's derivative follows the command's only from pulse to pulse. With that, the hover's
+    velocity-nulling loop (M-PD9, 0.5 /s through the attitude) was an underdamped oscillator in the
+    derivative and the dispersed descent's linear-covariance touchdown tilt came out 23 times its
+    Monte Carlo fit. A limit cycle moves with its command: the mean attitude follows it, as a linear
+    controller's does (k_p = ω², k_r = 2ζω: ω = 1.5 rad/s, ζ = 0.8, a settling of ≈ 3 s; slow
+    enough for the rate estimate's lag, ω Δt = 0.15). ``acc`` ᾱ 0 (no jets about the axis): 0."""
+    del error, rate_error, feedforward, acc, attitude_gain, rate_gain, cycle
+    return on_time
 
 
-@held_target_rate.defjvp
-def _held_target_rate_jvp(primals, tangents):
-    w, _, k = primals
-    _, de, _ = tangents
-    return w, -k * de
+@mean_on_time.defjvp
+def _mean_on_time_jvp(primals, tangents):
+    t, _, _, _, acc, kp, kr, dt = primals
+    _, de, dedot, dd, _, _, _, _ = tangents
+    ok = acc > 0.0
+    return t, jnp.where(ok, -(kp * de + kr * dedot + dd) * dt / jnp.where(ok, acc, 1.0), 0.0)
 
 
-def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0.0, cycles_since_pulse=0.0):
+def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0.0):
     """DAP-3/4/4a for one axis: (signed on-time, target rate). On-time > 0 fires the + couple;
     none below the rate dead band max(``rate_deadband_radps``, ½ α t_min) (DAP-4a).
     ``feedforward_radps2``: a known angular acceleration about the axis over the next cycle
@@ -307,10 +313,7 @@ def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0
     ex = jnp.abs(e) - p.deadband_rad
     acc_dec = jnp.where(e > 0.0, acc_plus, acc_minus)
     v = jnp.sqrt(2.0 * p.decel_fraction * jnp.maximum(acc_dec, 1e-12) * jnp.maximum(ex, 0.0))
-    # DAP-9: a derivative of a linear hold, k N Δt ≤ 1 over the N cycles since the last pulse
-    n = cycles_since_pulse + 1.0
-    k_hold = jnp.minimum(p.tangent_hold_gain_per_s, 1.0 / (n * p.cycle_s))
-    w_t = held_target_rate(jnp.where(ex > 0.0, -jnp.sign(e) * jnp.minimum(p.max_rate_radps, v), 0.0), e, k_hold)
+    w_t = jnp.where(ex > 0.0, -jnp.sign(e) * jnp.minimum(p.max_rate_radps, v), 0.0)
     # DAP-8: the jets fire at the start of the cycle, the disturbance d all through it; the pulse
     # that cancels d's rate change (t = ρ Δt, ρ = |d|/α) leaves the rate low for most of the cycle,
     # a mean of −½(1 − ρ) d Δt. Aiming the rate at the cycle's end at w_t + ½(1 − ρ) d Δt (the
@@ -324,7 +327,9 @@ def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0
     # DAP-4a: a minimum pulse on a rate error under ½ α t_min would overshoot it
     fire = (jnp.abs(dw) > jnp.maximum(p.rate_deadband_radps, 0.5 * acc * p.min_impulse_s)) & (acc > 0.0)
     t = jnp.where(fire, jnp.clip(t, p.min_impulse_s, p.cycle_s), 0.0)
-    return jnp.sign(dw) * t, w_t
+    t_signed = mean_on_time(jnp.sign(dw) * t, e, edot, d, 0.5 * (acc_plus + acc_minus),
+                            p.tangent_attitude_gain_per_s2, p.tangent_rate_gain_per_s, p.cycle_s)   # DAP-9
+    return t_signed, w_t
 
 
 def trim_command(p: DapParams, cg_est_m):
@@ -367,7 +372,7 @@ def dap_update(params: DapParams, state: DapState, attitude_cmd_body_from_m, bod
     d_ax = matvec3(axes, solve3(inertia_est_kgm2, tau_ff))
     t_signed = []
     for a in range(3):
-        t_a, _ = phase_plane(p, e_ax[a], edot_ax[a], acc[a, 0], acc[a, 1], d_ax[a], state.cycles_since_pulse[a])
+        t_a, _ = phase_plane(p, e_ax[a], edot_ax[a], acc[a, 0], acc[a, 1], d_ax[a])
         t_signed.append(jnp.where(on, t_a, 0.0))
     t_signed = jnp.stack(t_signed)
     w = pair_weights(p, select)                                         # (3, 2, 2)
@@ -375,16 +380,18 @@ def dap_update(params: DapParams, state: DapState, attitude_cmd_body_from_m, bod
     t_minus = jnp.maximum(-t_signed, 0.0)
     jets = jnp.zeros(16)
     torque = jnp.zeros(3)
+    uses = []
     for a in range(3):
         for s, t in ((0, t_plus[a]), (1, t_minus[a])):
             use = jnp.sum(w[a, s][:, None] * select[a, s], 0)            # (16,) 0/1
+            uses.append(jnp.minimum(use, 1.0))
             jets = jnp.maximum(jets, t * jnp.minimum(use, 1.0))
             torque = torque + tau[a, s] * t / p.cycle_s
+    jets = jets_through_zero(jets, t_signed, jnp.stack(uses))                 # DAP-9
     jets = jets * (1.0 - p.jet_failed)
     gimbal = trim_command(p, cg_est_m)
     new = replace(state, error_rad=e, rate_error_radps=edot, jet_on_times_s=jets, torque_cmd_nm=torque,
-                  cycles=state.cycles + 1.0, feedforward_nm=tau_ff,
-                  cycles_since_pulse=jnp.where(t_signed != 0.0, 0.0, state.cycles_since_pulse + 1.0))
+                  cycles=state.cycles + 1.0, feedforward_nm=tau_ff)
     return new, jets, gimbal
 
 
@@ -402,6 +409,27 @@ def dap_rate_estimate(params: DapParams, state: DapState, body_from_m_meas, iner
     d_new = state.disturbance_radps2 + p.disturbance_gain * innovation / dt
     new = replace(state, prev_body_from_m=body_from_m_meas, omega_est_radps=w_new, disturbance_radps2=d_new)
     return new, w_new
+
+
+@jax.custom_jvp
+def jets_through_zero(jets, t_signed, uses):
+    """DAP-9: the per-jet on-times (16,) as values; as derivatives, a jet that fires takes the
+    derivative of its on-time, one that does not the symmetric derivative of the axes' signed
+    on-times ``t_signed`` (3,), +½ δt_a on the jets of axis a's + couple and −½ δt_a on its −
+    couple's (``uses`` (6, 16): the jets of (axis, +), (axis, −), …, 0/1). For a couple pair of
+    opposite torques that is the torque of δt whichever couple would fire, and the jets'
+    propellant cancels (a first-order change of a zero pulse uses none on average)."""
+    del t_signed, uses
+    return jets
+
+
+@jets_through_zero.defjvp
+def _jets_through_zero_jvp(primals, tangents):
+    jets, t_signed, uses = primals
+    djets, dt, _ = tangents
+    half = 0.5 * jnp.stack([dt, -dt], axis=-1).reshape(-1)                # (6,) per (axis, side)
+    sym = jnp.sum(half[:, None] * uses, 0)
+    return jets, jnp.where(jets > 0.0, djets, sym)
 
 
 def translation_jets(params: DapParams, ttca):

@@ -173,14 +173,16 @@ def step(p: SimParams, s: SimState, u: Inputs) -> SimState:
     if p.lgc is not None:
         lgc_en = p.lgc.enabled > 0.5
         trim_target = jnp.where(lgc_en, lgc_state.gimbal_cmd_rad, trim_target)
-        rcs_request = jnp.where(lgc_en, jnp.maximum(rcs_request, lgc_state.jets_s), rcs_request)
+        # the larger request; at a tie (both 0) the LGC's, whose derivative passes zero on-times (DAP-9)
+        rcs_request = jnp.where(lgc_en & (lgc_state.jets_s >= rcs_request), lgc_state.jets_s, rcs_request)
     gimbal = jnp.where(p.dps_trim_enabled > 0.5,
                        prop.dps_gimbal_response(pp, s.dps_gimbal_rad, trim_target, dt),
                        s.dps_gimbal_rad)
     request = prop.rcs_pulse_on_times(pp, rcs_request)
-    left = jnp.where(request > 0.0, request, s.rcs_on_time_left_s)
+    # a new request, or none with nothing left (the same 0, with the request's derivative: DAP-9)
+    left = jnp.where((request > 0.0) | (s.rcs_on_time_left_s <= 0.0), request, s.rcs_on_time_left_s)
     plus_x = (pp.rcs_jet_direction[:, 0] > 0.5) * seq_rcs_x * dt
-    left = jnp.maximum(left, plus_x)
+    left = jnp.where(plus_x > left, plus_x, left)       # max; at a tie the DAP's derivative
     on_time = jnp.minimum(left, dt)
     duty = prop.rcs_duty(pp, on_time / dt)          # failed-off and stuck-on jets
     aps_end, aps_mean = prop.aps_thrust_response(pp, s.aps_thrust, aps_on * staged, dt)

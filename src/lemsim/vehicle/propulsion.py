@@ -129,7 +129,7 @@ def aps_firing(p: PropulsionParams, aps_on):
 def rcs_duty(p: PropulsionParams, duty):
     """Jet duty of a frame with the jet malfunctions: stuck-on jets fire the whole frame, failed-off
     jets (``rcs_jet_enabled`` 0) never."""
-    return jnp.maximum(duty, p.rcs_jet_stuck_on) * p.rcs_jet_enabled
+    return jnp.where(p.rcs_jet_stuck_on > duty, p.rcs_jet_stuck_on, duty) * p.rcs_jet_enabled  # max; a tie: duty's derivative
 
 
 def dps_throttle_response(p: PropulsionParams, actual, command, dt):
@@ -187,9 +187,11 @@ def dps_trim_command(p: PropulsionParams, cg_m):
 
 
 def rcs_pulse_on_times(p: PropulsionParams, requested_s):
-    """Jet on-times honouring the minimum pulse: 0 stays 0, anything shorter becomes 14 ms."""
-    req = jnp.maximum(requested_s, 0.0)
-    return jnp.where(req > 0.0, jnp.maximum(req, p.rcs_min_pulse_s), 0.0)
+    """Jet on-times honouring the minimum pulse: 0 stays 0, anything shorter becomes 14 ms; a
+    negative request is 0. A zero request is passed on as itself, so that its derivative (the
+    DAP's derivative model, DAP-9) reaches the jets."""
+    return jnp.where(requested_s > 0.0, jnp.maximum(requested_s, p.rcs_min_pulse_s),
+                     jnp.where(requested_s < 0.0, 0.0, requested_s))
 
 
 def rcs_direct_requests(p: PropulsionParams, deflection, translation, dt_s):
