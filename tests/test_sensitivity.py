@@ -24,6 +24,9 @@ STEPS = [("sequencer.throttle[0]", 1e-6), ("state.lem.velocity_mps[0]", 1e-5), (
          ("mass.descent_dry_kg", 1e-3), ("propulsion.dps_exhaust_velocity_mps", 1e-2)]
 CHECKED = ["touchdown_time_s", "touchdown_latitude_deg", "touchdown_longitude_deg", "touchdown_vertical_speed_mps",
            "touchdown_horizontal_speed_mps", "dps_propellant_left_kg"]
+#: the propellant's derivative is that of the record moving with the contact (checked below), not
+#: a small step's, which keeps the contact in its record
+PATHWISE = CHECKED[:-1]
 
 
 def _figures(built, name, delta):
@@ -50,21 +53,49 @@ def _figures(built, name, delta):
     return np.array([summary[f] for f in CHECKED])
 
 
-def test_whole_run_jacobian_matches_finite_differences():
+@pytest.fixture(scope="module")
+def hop_jacobian():
     built = scenario.build(scenario.parse(hop()))
-    result = sens.sensitivity(built, ",".join(n for n, _ in STEPS))
+    return built, sens.sensitivity(built, ",".join(n for n, _ in STEPS))
+
+
+def test_whole_run_jacobian_matches_finite_differences(hop_jacobian):
+    built, result = hop_jacobian
     assert result.end_reason == "touchdown" and result.wrt == [n for n, _ in STEPS]
-    rows = [result.figures.index(f) for f in CHECKED]
     base = _figures(built, STEPS[0][0], 0.0)
     # the nominal figures are the single run's
-    assert np.allclose(result.values[rows], base, rtol=1e-12, atol=1e-12), (result.values[rows], base)
+    all_rows = [result.figures.index(f) for f in CHECKED]
+    assert np.allclose(result.values[all_rows], base, rtol=1e-12, atol=1e-12), (result.values[all_rows], base)
+    rows = [result.figures.index(f) for f in PATHWISE]
     for j, (name, h) in enumerate(STEPS):
-        fd = (_figures(built, name, h) - _figures(built, name, -h)) / (2.0 * h)
+        fd = ((_figures(built, name, h) - _figures(built, name, -h)) / (2.0 * h))[:len(PATHWISE)]
         jac = result.jacobian[rows, j]
         scale = np.maximum(np.abs(fd), 1e-3 * np.max(np.abs(fd)) + 1e-12)
-        assert np.all(np.abs(jac - fd) <= 2e-3 * scale), (name, CHECKED, jac, fd)
+        assert np.all(np.abs(jac - fd) <= 2e-3 * scale), (name, PATHWISE, jac, fd)
     # the touchdown time moves with the throttle: a larger throttle lands later (soft hop)
     assert result.jacobian[rows[0], 0] > 0.0
+
+
+@pytest.mark.parametrize("name,span", [("state.lem.velocity_mps[0]", 0.2), ("mass.descent_dry_kg", 500.0)])
+def test_the_propellants_derivative_is_the_mean_slope_as_the_touchdown_record_moves(hop_jacobian, name, span):
+    """The propellant left is that of the first record after the contact, and the hop's engine
+    burns on at a fixed throttle: a run's figure is a staircase in the variable, each step a
+    record (0.1 s of burn), whose mean slope is −ṁ dt_td/dθ (a Monte Carlo's sample sees the mean).
+    The least-squares slope of 21 runs over a span that moves the contact by several records
+    against the Jacobian; a small step's finite difference (held record) gives 0 for both."""
+    built, result = hop_jacobian
+    j, row = result.wrt.index(name), result.figures.index("dps_propellant_left_kg")
+    t_row = result.figures.index("touchdown_time_s")
+    deltas = np.linspace(-span / 2, span / 2, 21)
+    runs = np.array([_figures(built, name, d) for d in deltas])
+    t_td, prop = runs[:, 0], runs[:, -1]
+    assert np.ptp(t_td) > 0.5                                        # five records or more
+    slope = np.polyfit(deltas, prop, 1)[0]
+    assert abs(result.jacobian[row, j] - slope) <= 0.08 * abs(slope), (result.jacobian[row, j], slope)
+    # the mean slope is the flow times the contact's shift (the Jacobian's own touchdown row)
+    flow = 0.5 * float(built.params.propulsion.dps_rated_thrust_n) / float(
+        built.params.propulsion.dps_exhaust_velocity_mps)
+    assert result.jacobian[row, j] == pytest.approx(-flow * result.jacobian[t_row, j], rel=1e-6)
 
 
 def test_an_unknown_variable_is_refused_with_the_nearest_names():

@@ -105,3 +105,10 @@ def _event_select_jvp(primals, tangents):
     jump = jnp.where(on, x_on - x_off, x_off - x_on)             # x_new − x_old
     salt = jnp.where(crossed, dm / width, 0.0)
     return value, jnp.where(on, dx_on, dx_off) + jump * salt
+
+
+def zero_with_derivative(x):
+    """0 in value (exactly, for finite ``x``), with ``x``'s derivative: for a figure whose value
+    is kept while its derivative gains a term, e.g. a record that moves with an event on average
+    (``analysis.sensitivity.figures``)."""
+    return x - jax.lax.stop_gradient(x)

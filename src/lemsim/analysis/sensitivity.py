@@ -15,7 +15,11 @@ the derivative is that of the interpolated contact (exact to first order in the 
 touchdown speeds and tilt are those at the end of the contact frame: their derivative holds the
 contact frame fixed (a parameter change that moves the contact across a frame boundary moves
 them by one frame's acceleration, ≈ 0.015 m/s in the final descent). After touchdown the state
-is frozen, so nothing later changes the figures.
+is frozen, so nothing later changes the figures. The propellant is that of the first record
+after the contact, and the engine burns on until the LGC cuts it; that record moves with the
+contact on average (a Monte Carlo's runs cross record boundaries), so the propellant's
+derivative includes the burn's shift, −ṁ δt_td (ṁ the DPS flow of the record before the contact:
+≈ 15 kg per σ of the exhaust velocity on the dispersed descent, docs/performance.md).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from lemsim.numerics import zero_with_derivative
 from lemsim.sim.state import Inputs
 
 _PATH = re.compile(r"^(?P<leaf>[A-Za-z_][A-Za-z0-9_.]*)(\[(?P<k>\d+)\])?$")
@@ -257,8 +262,11 @@ def figures(p, s, tel_last: dict, has_lgc: bool) -> jnp.ndarray:
         miss = [m["miss_downrange_m"], m["miss_crossrange_m"], m["miss_m"]]
     else:
         miss = [nan, nan, nan]
+    # the record moves with the contact: −ṁ δt_td in derivative, nothing in value
+    flow = jax.lax.stop_gradient(tel_last["dps.flow_kgps"])
+    prop = tel_last["dps.propellant_kg"] - zero_with_derivative(flow * td.time_s)
     return jnp.stack([td.time_s, lat * deg, lon * deg, td.vertical_speed_mps, td.horizontal_speed_mps,
-                      td.tilt_rad * deg, *miss, tel_last["dps.propellant_kg"]])
+                      td.tilt_rad * deg, *miss, prop])
 
 
 @dataclasses.dataclass
@@ -317,6 +325,7 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
     was_landed = bool(first["true.landed"] > 0.5)
     cut = None
     tel = tel_tan = None
+    flow_before = 0.0                          # the DPS flow of the record before the contact
     while done < end_record:
         (sf, tel), (ts, tel_tan), (si, tel_i) = jvp_chunk(pf, pi, sf, si, tp, ts)
         tel_np = {k: np.asarray(v) for k, v in tel.items()}
@@ -337,13 +346,18 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
         if hits.size:
             cut = int(hits[0]) + 1
             reason = "touchdown" if touchdown[hits[0]] else "DPS propellant out"
+            if cut >= 2:
+                flow_before = float(tel_np["dps.flow_kgps"][cut - 2])
             break
         was_landed = bool(landed[n - 1])
+        flow_before = float(tel_np["dps.flow_kgps"][n - 1])
     if tel is None:
         raise ValueError("the run is shorter than one record: nothing to differentiate")
     k = cut - 1
-    last = {"dps.propellant_kg": tel["dps.propellant_kg"][k]}
-    last_tan = {"dps.propellant_kg": tel_tan["dps.propellant_kg"][:, k]}
+    flow = flow_before if reason == "touchdown" else 0.0
+    last = {"dps.propellant_kg": tel["dps.propellant_kg"][k], "dps.flow_kgps": jnp.asarray(flow)}
+    last_tan = {"dps.propellant_kg": tel_tan["dps.propellant_kg"][:, k],
+                "dps.flow_kgps": jnp.zeros(tel_tan["dps.propellant_kg"].shape[0])}
     has_lgc = p.lgc is not None and s.lgc is not None and float(p.lgc.program) < 0.5
     pd, pc = _pick(pf, p_diff), _pick(pf, p_diff, False)
     sd, sc = _pick(sf, s_diff), _pick(sf, s_diff, False)
@@ -392,6 +406,9 @@ def end_check_chunk(frames_per_record: int, records_per_chunk: int):
         return s, {"time_s": time_s(p, s), "frame": s.frame, "true.landed": s.landed,
                    "dps.propellant_kg": s.lem.dps_propellant_kg,
                    "dps.throttle_command": s.dps_throttle_command * s.dps_on,
+                   "dps.flow_kgps": jax.lax.stop_gradient(
+                       (1.0 - s.staged) * s.dps_throttle * p.propulsion.dps_rated_thrust_n
+                       / p.propulsion.dps_exhaust_velocity_mps),
                    "finite": finite.astype(jnp.float64)}
 
     def chunk(p, s):
