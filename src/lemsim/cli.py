@@ -60,7 +60,7 @@ def run(scenario: str = typer.Argument(None, help="Built-in scenario name or a T
     """Run a scenario closed-loop and write telemetry, summary, resolved scenario and report."""
     from lemsim import jitcache
 
-    tag = _run_tag(scenario, resume, no_report)
+    tag = _run_tag("run", scenario, resume, no_report)
     jitcache.prefetch(tag)             # the last such run's executables load while the rest imports
     from lemsim.api import OutputError, prepare_output, resumed_name, run_scenario
     from lemsim.lgc.alignment import AlignmentRefused
@@ -133,10 +133,10 @@ def run(scenario: str = typer.Argument(None, help="Built-in scenario name or a T
     raise typer.Exit(code)
 
 
-def _run_tag(scenario: str | None, resume: Path | None, no_report: bool) -> str:
-    """What names a `lemsim run` for lemsim.jitcache's prefetch list: its arguments, and the
-    contents of the scenario or snapshot file it reads (a built-in name is covered by the code
-    fingerprint)."""
+def _run_tag(command: str, scenario: str | None, resume: Path | None, no_report: bool) -> str:
+    """What names a `lemsim run` (or `rerun`) for lemsim.jitcache's prefetch list: its arguments,
+    and the contents of the scenario or snapshot file it reads (a built-in name is covered by the
+    code fingerprint)."""
     import hashlib
 
     source = resume if resume is not None else scenario
@@ -146,7 +146,7 @@ def _run_tag(scenario: str | None, resume: Path | None, no_report: bool) -> str:
             digest = hashlib.sha256(Path(source).read_bytes()).hexdigest()
         except OSError:
             pass
-    return repr(("run", scenario or "descent", str(resume), no_report, digest))
+    return repr((command, scenario or "descent", str(resume), no_report, digest))
 
 
 @app.command()
@@ -415,6 +415,10 @@ def rerun(mc_dir: Path = typer.Argument(..., metavar="MONTECARLO_DIR", help="A M
                                                        "OUT/<scenario>-run<INDEX>/."),
           no_report: bool = typer.Option(False, "--no-report", help="Skip the figures and HTML page.")):
     """Repeat one Monte Carlo run as a single run with full telemetry and report."""
+    from lemsim import jitcache
+
+    tag = _run_tag("rerun", str(mc_dir / "scenario.toml"), None, no_report)
+    jitcache.prefetch(tag)             # any run of this Monte Carlo uses the same executables
     from lemsim.analysis import montecarlo as mc
     from lemsim.api import OutputError
     from lemsim.sim import scenario as scenario_mod
@@ -443,6 +447,7 @@ def rerun(mc_dir: Path = typer.Argument(..., metavar="MONTECARLO_DIR", help="A M
     console.print(f"outputs in {result.out_dir}/:")
     for f in result.files:
         console.print(f"  {f.name}", soft_wrap=True, highlight=False)
+    jitcache.remember(tag)
 
 
 @app.command()
