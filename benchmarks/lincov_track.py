@@ -1,0 +1,126 @@
+"""Where along a run the sensitivities part from the Monte Carlo: per time, the derivative of the
+altitude, the altitude rate and the LGC's mass estimate w.r.t. chosen dispersed variables (the
+whole-run jvp of ``lemsim sensitivity``, sampled every ``--every-s`` seconds) beside the
+least-squares slopes of the same channels over a Monte Carlo's runs (its per-run telemetry), both
+per σ of the variable (the sample's σ).
+
+    python benchmarks/lincov_track.py [--scenario FILE] [--wrt PATH[,PATH…]] [--runs 400]
+           [--every-s 5] [--mc DIR] [--out DIR]
+
+``--mc DIR`` reads an existing ``lemsim montecarlo … --telemetry-every K`` folder (its
+``montecarlo/`` folder) instead of running one. The slopes are an estimate of the mean response
+that owes nothing to the derivative code; the first time the two columns part is where a derivative
+model stops describing the loop's mean behaviour (docs/performance.md, "Where the derivative leaves
+the Monte Carlo"). Prints figures; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+HERE = Path(__file__).parent
+
+
+def tangent_track(scenario_path: str, wrt: str, records_per_sample: int):
+    """[(t, {channel: (K,) derivative})] every ``records_per_sample`` records until touchdown."""
+    from lemsim.analysis import sensitivity as S
+    from lemsim.sim import scenario
+
+    built = scenario.build(scenario.load(scenario_path))
+    p, s, cfg = built.params, built.state, built.config
+    variables = S.parse_wrt(wrt, p, s)
+    pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff = S.tangent_sets(p, s, variables)
+    tp = S._pick(S._tangents(p, variables, "params"), p_diff)
+    ts = S._pick(S._tangents(s, variables, "state"), s_diff)
+    fn = S._jvp_chunk_fn(cfg.frames_per_record, records_per_sample, p_def, p_mask, s_def, s_mask, p_diff, s_diff)
+    paths = S._float_paths(s)
+    carried = [path for path, d in zip(paths, s_diff) if d]
+    k = len(variables)
+    out = []
+    end = int(round(cfg.duration_s / (cfg.frames_per_record * float(p.dt_s))))
+    for _ in range(end // records_per_sample):
+        (sf, tel), (ts, _), (si, _) = fn(pf, pi, sf, si, tp, ts)
+        pos = np.asarray(sf[paths.index("lem.position_m")])
+        up = pos / np.linalg.norm(pos)
+
+        def tan(name, shape=(k,)):
+            return np.asarray(ts[carried.index(name)]) if name in carried else np.zeros(shape)
+
+        out.append((float(np.asarray(tel["time_s"])[-1]),
+                    {"true.altitude_m": tan("lem.position_m", (k, 3)) @ up,
+                     "true.altitude_rate_mps": tan("lem.velocity_mps", (k, 3)) @ up,
+                     "lgc.mass_kg": tan("lgc.mass_kg").reshape(k)}))
+        if float(np.asarray(tel["true.landed"])[-1]) > 0.5:
+            break
+    return [v.name for v in variables], out
+
+
+def mc_slopes(mc_dir: Path, names: list[str], times: list[float], channels: list[str]):
+    """{t: {channel: (K,) slope per σ}} and the σ of each variable, from the runs' telemetry."""
+    runs = pq.read_table(mc_dir / "runs.parquet").to_pydict()
+    keys = [k for k in runs if k.startswith(("params.", "state."))]
+    x = np.column_stack([np.asarray(runs[k], dtype=float) for k in keys])
+    sigma = x.std(0)
+    design = np.column_stack([np.ones(len(x)), (x - x.mean(0)) / np.where(sigma > 0, sigma, 1.0)])
+    cols = [1 + keys.index(n if n.startswith("state.") else "params." + n) for n in names]
+    tels = {int(i): pq.read_table(mc_dir / "telemetry" / f"run_{int(i):06d}.parquet").to_pydict()
+            for i in runs["index"]}
+    row_of = {int(i): r for r, i in enumerate(runs["index"])}
+    out = {}
+    for t in times:
+        hits = []
+        for i, tel in tels.items():
+            k = np.nonzero(np.abs(np.asarray(tel["time_s"]) - t) < 1e-6)[0]
+            if k.size:
+                hits.append((i, int(k[0])))
+        if len(hits) < 0.75 * len(tels):
+            continue
+        rows = [row_of[i] for i, _ in hits]
+        out[t] = {ch: np.linalg.lstsq(design[rows], np.array([tels[i][ch][k] for i, k in hits]), rcond=None)[0][cols]
+                  for ch in channels}
+    return out, {n: float(sigma[c - 1]) for n, c in zip(names, cols)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", default=str(HERE / "descent_dispersed.toml"))
+    ap.add_argument("--wrt", default="propulsion.dps_exhaust_velocity_mps,mass.descent_dry_kg")
+    ap.add_argument("--runs", type=int, default=400)
+    ap.add_argument("--every-s", type=float, default=5.0, help="sample interval (a multiple of the record)")
+    ap.add_argument("--mc", type=Path, help="an existing montecarlo/ folder with per-run telemetry")
+    ap.add_argument("--out", type=Path, default=Path("runs/lincov-track"))
+    a = ap.parse_args()
+    from lemsim.sim import scenario
+
+    built = scenario.build(scenario.load(a.scenario))
+    record_s = built.config.frames_per_record * float(built.params.dt_s)
+    every = max(1, int(round(a.every_s / record_s)))
+    mc_dir = a.mc
+    if mc_dir is None:
+        subprocess.run([sys.executable, "-m", "lemsim.cli", "montecarlo", a.scenario, "--runs", str(a.runs),
+                        "--telemetry-every", str(every), "--out", str(a.out), "--no-report"], check=True,
+                       stdout=subprocess.DEVNULL)
+        mc_dir = a.out / built.scenario.name / "montecarlo"
+    names, track = tangent_track(a.scenario, a.wrt, every)
+    channels = ["true.altitude_m", "true.altitude_rate_mps", "lgc.mass_kg"]
+    slopes, sigma = mc_slopes(mc_dir, names, [t for t, _ in track], channels)
+    print("per σ of: " + ", ".join(f"[{j}] {n} (σ {sigma[n]:.4g})" for j, n in enumerate(names)))
+    print("t (s) | " + " | ".join(f"{ch}: MC slope / derivative" for ch in channels))
+    for t, tan in track:
+        if t not in slopes:
+            continue
+        cells = []
+        for ch in channels:
+            d = tan[ch] * np.array([sigma[n] for n in names])
+            cells.append("  ".join(f"{m:+9.3f} / {v:+9.3f}" for m, v in zip(slopes[t][ch], d)))
+        print(f"{t:6.1f} | " + " | ".join(cells))
+
+
+if __name__ == "__main__":
+    main()
