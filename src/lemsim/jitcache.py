@@ -45,6 +45,7 @@ import pickle
 import platform
 import sys
 import tempfile
+import threading
 import zlib
 from pathlib import Path
 from typing import Any, Callable
@@ -113,7 +114,6 @@ def call_key(name: str, static: Any, args) -> tuple[str, jax.tree_util.PyTreeDef
 
 _used: list[str] = []              # cache files this process read or wrote, in the order it did
 _pending: dict[str, concurrent.futures.Future] = {}   # file name -> its load in the prefetch thread
-_prefetcher: concurrent.futures.ThreadPoolExecutor | None = None
 
 
 def _list_path(tag: str) -> Path | None:
@@ -128,7 +128,6 @@ def prefetch(tag: str) -> int:
     """Start loading, in one background thread, the executables that the last process which
     called :func:`remember` with this ``tag`` (and the same code) used; returns how many. A no-op
     when the cache is off or no list exists."""
-    global _prefetcher
     path = _list_path(tag)
     if path is None or not path.is_file():
         return 0
@@ -146,14 +145,25 @@ def prefetch(tag: str) -> int:
     # largest first: the process reads what the thread has not started itself, so the small
     # executables it needs early do not wait behind the chunk's seconds-long load
     names = sorted(sizes, key=sizes.get, reverse=True)
-    if _prefetcher is None:
-        _prefetcher = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="lemsim-prefetch")
-    queued = 0
+    jobs = []
     for name in names:
         if name not in _pending:
-            _pending[name] = _prefetcher.submit(_read, folder / name)
-            queued += 1
-    return queued
+            _pending[name] = concurrent.futures.Future()
+            jobs.append((folder / name, _pending[name]))
+    if jobs:
+        # a daemon thread: a process that ends early (a refused argument) does not wait for it
+        threading.Thread(target=_prefetch_worker, args=(jobs,), daemon=True, name="lemsim-prefetch").start()
+    return len(jobs)
+
+
+def _prefetch_worker(jobs) -> None:
+    for path, fut in jobs:
+        if not fut.set_running_or_notify_cancel():
+            continue                         # the process read it itself
+        try:
+            fut.set_result(_read(path))
+        except BaseException as exc:  # noqa: BLE001 - handed to the look-up, which compiles instead
+            fut.set_exception(exc)
 
 
 def remember(tag: str) -> None:
