@@ -107,8 +107,16 @@ def _event_select_jvp(primals, tangents):
     return value, jnp.where(on, dx_on, dx_off) + jump * salt
 
 
-def zero_with_derivative(x):
-    """0 in value (exactly, for finite ``x``), with ``x``'s derivative: for a figure whose value
-    is kept while its derivative gains a term, e.g. a record that moves with an event on average
-    (``analysis.sensitivity.figures``)."""
-    return x - jax.lax.stop_gradient(x)
+@jax.custom_jvp
+def value_with_derivative(value, model):
+    """``value`` in value (bit for bit), with ``model``'s derivative: for a derivative model
+    computed beside the values it stands for (same shape), e.g. a figure taken at a record that
+    moves with an event on average (``analysis.sensitivity.figures``) or a thrust vector's switch
+    time (``lgc.descent.ftp_thrust_vector``)."""
+    del model
+    return value
+
+
+@value_with_derivative.defjvp
+def _value_with_derivative_jvp(primals, tangents):
+    return primals[0], tangents[1]

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lemsim.numerics import zero_with_derivative
+from lemsim.numerics import value_with_derivative
 from lemsim.sim.state import Inputs
 
 _PATH = re.compile(r"^(?P<leaf>[A-Za-z_][A-Za-z0-9_.]*)(\[(?P<k>\d+)\])?$")
@@ -264,7 +264,7 @@ def figures(p, s, tel_last: dict, has_lgc: bool) -> jnp.ndarray:
         miss = [nan, nan, nan]
     # the record moves with the contact: −ṁ δt_td in derivative, nothing in value
     flow = jax.lax.stop_gradient(tel_last["dps.flow_kgps"])
-    prop = tel_last["dps.propellant_kg"] - zero_with_derivative(flow * td.time_s)
+    prop = value_with_derivative(tel_last["dps.propellant_kg"], tel_last["dps.propellant_kg"] - flow * td.time_s)
     return jnp.stack([td.time_s, lat * deg, lon * deg, td.vertical_speed_mps, td.horizontal_speed_mps,
                       td.tilt_rad * deg, *miss, prop])
 

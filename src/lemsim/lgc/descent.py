@@ -47,7 +47,7 @@ import jax.numpy as jnp
 
 from lemsim import units
 from lemsim.frames import euler_to_dcm
-from lemsim.numerics import event_select
+from lemsim.numerics import event_select, value_with_derivative
 from lemsim.pytree import pytree_dataclass, replace, static_field
 from lemsim.world import moon
 
@@ -596,14 +596,43 @@ def throttle_command(thrust_required_n, at_ftp, p: ThrottleParams, thrust_requir
     """DPS throttle inside its bands (M-PD8). Returns (throttle fraction, thrust N, at_ftp).
 
     At the FTP or not by :func:`ftp_switch`; below it the throttle is f = F/F_rated clipped to
-    [``min_fraction``, ``max_throttleable_fraction``]. ``thrust_required_prev_n`` (the last
-    cycle's F) only gives the switch the derivative of its time; the values do not depend on it.
+    [``min_fraction``, ``max_throttleable_fraction``]. The derivative is the pathwise one; the
+    guidance takes the switch time's derivative from :func:`ftp_thrust_vector`.
     """
-    go_ftp, flipped, m_now, m_prev = ftp_switch(thrust_required_n, at_ftp, p, thrust_required_prev_n)
+    go_ftp, _, _, _ = ftp_switch(thrust_required_n, at_ftp, p, thrust_required_prev_n)
     f = thrust_required_n / p.rated_thrust_n
-    throttle = event_select(go_ftp, flipped, p.ftp_fraction, jnp.clip(f, p.min_fraction, p.max_throttleable_fraction),
-                            m_now, m_prev)
+    throttle = jnp.where(go_ftp, p.ftp_fraction, jnp.clip(f, p.min_fraction, p.max_throttleable_fraction))
     return throttle, throttle * p.rated_thrust_n, go_ftp.astype(jnp.float64)
+
+
+def ftp_thrust_vector(a_t, thrust_required_n, at_ftp, p: ThrottleParams, thrust_required_prev_n, mass_kg,
+                      g_from_site, fill_enabled):
+    """Throttle, thrust and thrust direction of M-PD8 with the FTP switch time's derivative.
+
+    Returns ``(throttle, thrust N, at_ftp, a_dir)``: the values of :func:`throttle_command` and,
+    at the full-throttle position with ``fill_enabled``, the direction of :func:`fill_braking`
+    (a_T's direction otherwise). Their derivative is that of the thrust *vector* T = F û with the
+    switch's time derivative (:func:`lemsim.numerics.event_select` on the vector: over the
+    switching cycle the mean thrust gains (T_new − T_old) δt*/Δt, T_old what the other side of
+    the switch would have given this cycle), split into magnitude and direction. At the FTP the
+    thrust's excess goes into braking, so a later throttle recovery changes the braking, not the
+    climb: the magnitude's saltation alone, applied along the new direction, put it into the
+    vertical (docs/performance.md, "Where the derivative leaves the Monte Carlo")."""
+    throttle, thrust, at_ftp_new = throttle_command(thrust_required_n, at_ftp, p, thrust_required_prev_n)
+    go, flipped, m_now, m_prev = ftp_switch(thrust_required_n, at_ftp, p, thrust_required_prev_n)
+    fill_on = fill_enabled & go
+    a_dir = jnp.where(fill_on, fill_braking(a_t, thrust / mass_kg, g_from_site), a_t)
+    # the vector on each side of the switch, as functions of the present inputs
+    f_ftp = p.ftp_fraction * p.rated_thrust_n
+    f_band = jnp.clip(thrust_required_n / p.rated_thrust_n, p.min_fraction, p.max_throttleable_fraction) \
+        * p.rated_thrust_n
+    u_ftp = _unit(jnp.where(fill_enabled, fill_braking(a_t, f_ftp / mass_kg, g_from_site), a_t))
+    t_vec = event_select(go, flipped, f_ftp * u_ftp, f_band * _unit(a_t), m_now, m_prev)
+    f_model = _safe_norm(t_vec)
+    scale = jax.lax.stop_gradient(_safe_norm(a_dir) / jnp.maximum(f_model, 1e-9))
+    return (value_with_derivative(throttle, f_model / p.rated_thrust_n),
+            value_with_derivative(thrust, f_model), at_ftp_new,
+            value_with_derivative(a_dir, t_vec * scale))
 
 
 # --- M-PD9: hover to touchdown ---------------------------------------------------------------------
@@ -779,14 +808,14 @@ def guidance_cycle(targets: DescentTargets, state: GuidanceState, nav: NavInput,
 
     hold = (powered & ~update) | engine_off
     f_req = nav.mass_kg * _safe_norm(a_t)
-    throttle, thrust, at_ftp = throttle_command(f_req, state.at_ftp, targets.throttle, state.thrust_required_prev_n)
-    throttle = jnp.where(engine_off, 0.0, throttle)
-    thrust = jnp.where(engine_off, 0.0, thrust)
     # at the full-throttle position the thrust is what the DPS gives, not what was asked: steer so
     # the vertical and crossrange components are the commanded ones and braking takes the rest
     _, g_from_site = site_at(st, t)
-    fill = powered & (at_ftp > 0.5) & (targets.ftp_braking_fill > 0.5)
-    a_dir = jnp.where(fill, fill_braking(a_t, thrust / nav.mass_kg, g_from_site), a_t)
+    throttle, thrust, at_ftp, a_dir = ftp_thrust_vector(a_t, f_req, state.at_ftp, targets.throttle,
+                                                        state.thrust_required_prev_n, nav.mass_kg, g_from_site,
+                                                        powered & (targets.ftp_braking_fill > 0.5))
+    throttle = jnp.where(engine_off, 0.0, throttle)
+    thrust = jnp.where(engine_off, 0.0, thrust)
     att = jnp.where(hold, state.attitude_cmd_rad, thrust_direction_angles(a_dir))
     tgt_pos = jnp.where(powered, r_d, site_now)
     tgt_vel = jnp.where(powered, v_d, jnp.cross(st.omega_moon_g, site_now))
