@@ -397,6 +397,7 @@ def end_check_chunk(frames_per_record: int, records_per_chunk: int):
     of a non-finite rigid-body state (the full run checks every channel)."""
     from lemsim.sim.state import time_s
     from lemsim.sim.step import step
+    from lemsim.vehicle import propulsion as prop
 
     u = Inputs.none()
 
@@ -406,9 +407,9 @@ def end_check_chunk(frames_per_record: int, records_per_chunk: int):
         return s, {"time_s": time_s(p, s), "frame": s.frame, "true.landed": s.landed,
                    "dps.propellant_kg": s.lem.dps_propellant_kg,
                    "dps.throttle_command": s.dps_throttle_command * s.dps_on,
-                   "dps.flow_kgps": jax.lax.stop_gradient(
-                       (1.0 - s.staged) * s.dps_throttle * p.propulsion.dps_rated_thrust_n
-                       / p.propulsion.dps_exhaust_velocity_mps),
+                   "dps.flow_kgps": jax.lax.stop_gradient(prop.forces_and_torques(
+                       p.propulsion, jnp.zeros(3), s.dps_throttle, jnp.zeros(2), 0.0, jnp.zeros(16),
+                       s.staged)[2]),
                    "finite": finite.astype(jnp.float64)}
 
     def chunk(p, s):

@@ -99,7 +99,7 @@ does not fire the symmetric derivative of the couples, +½ δt on the + couple's
 the − couple's (the torque of δt either way; the executive's jet chain passes it through zero
 on-time: ``sim/step.py``). :func:`mean_on_time` and :func:`jets_through_zero` say why;
 docs/performance.md gives the measurements against the 400-run Monte Carlo of the dispersed
-descent (footprint σ 33.9 × 34.2 m against 36.0 × 40.0; touchdown tilt 0.010° and horizontal
+descent (footprint σ 34.1 × 34.2 m against 36.0 × 40.0; touchdown tilt 0.010° and horizontal
 speed 0.006 m/s against fits of 0.026° and 0.017 m/s, where a slower hold model gave 0.60° and
 0.45 m/s).
 """
@@ -383,9 +383,9 @@ def dap_update(params: DapParams, state: DapState, attitude_cmd_body_from_m, bod
     uses = []
     for a in range(3):
         for s, t in ((0, t_plus[a]), (1, t_minus[a])):
-            use = jnp.sum(w[a, s][:, None] * select[a, s], 0)            # (16,) 0/1
-            uses.append(jnp.minimum(use, 1.0))
-            jets = jnp.maximum(jets, t * jnp.minimum(use, 1.0))
+            use = jnp.minimum(jnp.sum(w[a, s][:, None] * select[a, s], 0), 1.0)   # (16,) 0/1
+            uses.append(use)
+            jets = jnp.maximum(jets, t * use)
             torque = torque + tau[a, s] * t / p.cycle_s
     jets = jets_through_zero(jets, t_signed, jnp.stack(uses))                 # DAP-9
     jets = jets * (1.0 - p.jet_failed)
