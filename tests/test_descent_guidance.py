@@ -737,15 +737,19 @@ def test_hover_velocity_update_every_cycle_with_full_weight():
     assert float(off.velocity_applied) == 0.0
 
 
-def test_the_throttle_recoverys_time_derivative_moves_the_braking_thrust_not_the_vertical():
+@pytest.mark.parametrize("recent", [None, (0.67, 0.65, 0.63, 0.61), (0.66, 0.655, 0.65, 0.61)])
+def test_the_throttle_recoverys_time_derivative_moves_the_braking_thrust_not_the_vertical(recent):
     """M-PD8 with the switch time's derivative on the thrust vector (``ftp_thrust_vector``): at the
     full-throttle position the up and cross components are the commanded ones and braking takes
     the excess (``fill_braking``), so when the recovery's time moves (the required thrust crossing
     60 % between two cycles, δt* = Δt δm / (m_prev − m_now)), the mean thrust over the cycle gains
     (T_new − T_old) δm / (m_now − m_prev) with T_new − T_old = m (a_T − a_fill): along downrange
     only. Checked against that closed form (a_fill by hand: the thrust's magnitude at the FTP with
-    a_T's up and cross components), on top of the pathwise δF along â_T."""
+    a_T's up and cross components), on top of the pathwise δF along â_T. With the last four
+    cycles' demand (``recent``) the slope is their secant over the window (4 cycles, the seed's
+    8-s altitude mixing): for a demand linear in time the same as the last step's."""
     p = D.default_throttle()
+    assert float(p.crossing_window_cycles) == 4.0
     rated, f_ftp = float(p.rated_thrust_n), float(p.ftp_fraction * p.rated_thrust_n)
     m, up, cross = 10_000.0, 1.0, 0.2
     f_req = 0.59 * rated                                   # just below the exit, from 0.61 a cycle ago
@@ -754,7 +758,8 @@ def test_the_throttle_recoverys_time_derivative_moves_the_braking_thrust_not_the
     site = jnp.eye(3)                                      # site axes (up, cross, downrange) = G
 
     def vector(f):
-        thr, thrust, at_ftp, a_dir = D.ftp_thrust_vector(jnp.asarray(a_t), f, 1.0, p, 0.61 * rated, m, site,
+        past = 0.61 * rated if recent is None else jnp.asarray(recent) * rated
+        thr, thrust, at_ftp, a_dir = D.ftp_thrust_vector(jnp.asarray(a_t), f, 1.0, p, past, m, site,
                                                          jnp.asarray(True))
         return thrust * a_dir / jnp.linalg.norm(a_dir), (thr, at_ftp)
 
@@ -762,7 +767,9 @@ def test_the_throttle_recoverys_time_derivative_moves_the_braking_thrust_not_the
     assert float(at_ftp) == 0.0 and float(thr) == pytest.approx(0.59)          # the recovery, this cycle
     np.testing.assert_allclose(np.asarray(t_vec), m * a_t, rtol=1e-12)
     a_fill = np.array([up, cross, -math.sqrt((f_ftp / m) ** 2 - up ** 2 - cross ** 2)])
-    salt = (1.0 / rated) / (0.59 - 0.61)                   # δm / (m_now − m_prev), per newton of δF
+    oldest = 0.61 if recent is None else recent[0]
+    cycles = 1.0 if recent is None else 4.0
+    salt = (1.0 / rated) / ((0.59 - oldest) / cycles)      # δm / (m_now − m_prev) per cycle, per newton of δF
     expected = a_t / np.linalg.norm(a_t) + m * (a_t - a_fill) * salt
     np.testing.assert_allclose(np.asarray(d_vec), expected, rtol=1e-9, atol=1e-12)
     assert float(d_vec[0]) == pytest.approx(up / np.linalg.norm(a_t), rel=1e-9)  # the vertical: pathwise only

@@ -84,24 +84,42 @@ quantise_round = _straight_through(lambda x: jnp.round(x))
 # δt* = Δt δm / (m_prev − m_now), and the command held over the cycle after the switch is then, on
 # average, the new one for Δt − δt* and the old one for δt*: δx = (x_new − x_old) δm / (m_now − m_prev)
 # on top of the new command's own derivative (the saltation term of an event in a hybrid system).
+#
+# A margin moved in steps by data that arrive every N cycles (the landing radar's 8-s altitude
+# updates in the seed's mixing, 4 LGC cycles) is not linear over the crossing cycle: most of the
+# step m_prev → m_now is the update's, and the crossing's mean time moves with the margin's rate
+# over the update period, not with the step. There the slope is the secant over the last N cycles,
+# (m_now − m_{k−N}) / N per cycle (the same as the step for a margin linear in time).
 
-@jax.custom_jvp
-def event_select(on, flipped, x_on, x_off, margin_now, margin_prev):
+def event_select(on, flipped, x_on, x_off, margin_now, margin_prev, margin_window=None, window_cycles=1.0):
     """``jnp.where(on, x_on, x_off)`` in value (bit for bit), with the switch-time derivative:
     where ``flipped`` (the selection changed at this cycle) and the margin went from
     ``margin_prev`` to ``margin_now`` through zero (or from it), the tangent gains
-    (x_new − x_old) δm / (m_now − m_prev), δm the tangent of ``margin_now``. ``on``, ``flipped``:
+    (x_new − x_old) δm / s, δm the tangent of ``margin_now`` and s the margin's slope per cycle:
+    m_now − m_prev, or, given ``margin_window`` (the margin ``window_cycles`` cycles ago), the
+    secant (m_now − m_window) / window_cycles where it has the step's sign. ``on``, ``flipped``:
     booleans."""
+    if margin_window is None:
+        margin_window = margin_prev
+    return _event_select(on, flipped, x_on, x_off, margin_now, margin_prev, margin_window,
+                         jnp.asarray(window_cycles, dtype=jnp.result_type(float)))
+
+
+@jax.custom_jvp
+def _event_select(on, flipped, x_on, x_off, margin_now, margin_prev, margin_window, window_cycles):
     return jnp.where(on, x_on, x_off)
 
 
-@event_select.defjvp
+@_event_select.defjvp
 def _event_select_jvp(primals, tangents):
-    on, flipped, x_on, x_off, m_now, m_prev = primals
-    _, _, dx_on, dx_off, dm, _ = tangents
+    on, flipped, x_on, x_off, m_now, m_prev, m_window, n = primals
+    _, _, dx_on, dx_off, dm, _, _, _ = tangents
     value = jnp.where(on, x_on, x_off)
     crossed = flipped & (m_now * m_prev <= 0.0) & (m_now != m_prev)
-    width = jnp.where(crossed, m_now - m_prev, 1.0)
+    step = m_now - m_prev
+    secant = (m_now - m_window) / n
+    slope = jnp.where(secant * step > 0.0, secant, step)
+    width = jnp.where(crossed, slope, 1.0)
     jump = jnp.where(on, x_on - x_off, x_off - x_on)             # x_new − x_old
     salt = jnp.where(crossed, dm / width, 0.0)
     return value, jnp.where(on, dx_on, dx_off) + jump * salt

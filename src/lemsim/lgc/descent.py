@@ -70,10 +70,17 @@ TGO_FLOOR_S = 1.0e-3     # coefficient formulas are evaluated at max(T_GO, this)
 DPS_FTP_THRUST_N = 43_454.7
 DPS_RATED_THRUST_N = 10_500.0 * units.LBF
 DPS_FTP_FRACTION = DPS_FTP_THRUST_N / DPS_RATED_THRUST_N
+#: cycles of required thrust the guidance keeps for the throttle switch's time derivative
+CROSSING_WINDOW_MAX = 4
 
 
 def _f64(x):
     return jnp.asarray(x, dtype=jnp.float64)
+
+
+def push_recent(recent, value):
+    """The window ``recent`` (newest last) with ``value`` appended and its oldest entry dropped."""
+    return jnp.concatenate([recent[1:], jnp.reshape(value, (1,))])
 
 
 # --- small vector helpers (NaN-safe under jacfwd) -------------------------------------------------
@@ -157,6 +164,10 @@ class ThrottleParams:
     avoided band, 60 % (throttle recovery); throttleable, it goes back to the FTP only when the
     requirement exceeds ``ftp_entry_fraction`` (the FTP itself, 93.0 %: a demand the throttle
     range cannot meet by a wide margin); in between it is clipped to the throttleable maximum.
+
+    ``crossing_window_cycles`` (1 … ``CROSSING_WINDOW_MAX``) changes no value: the switch's time
+    derivative takes the demand's slope over that many cycles (:func:`lemsim.numerics.event_select`),
+    the period of the data that move the demand in steps — the seed's 8-s altitude mixing, 4 cycles.
     """
 
     rated_thrust_n: jax.Array
@@ -165,6 +176,7 @@ class ThrottleParams:
     max_throttleable_fraction: jax.Array
     ftp_exit_fraction: jax.Array
     ftp_entry_fraction: jax.Array
+    crossing_window_cycles: jax.Array = dataclasses.field(default_factory=lambda: _f64(4.0))
 
 
 @pytree_dataclass
@@ -292,8 +304,15 @@ class GuidanceState:
     # memory of the flown (1969) law, lgc/descent_flown.py; unused by sheet M's law
     frame_g: jax.Array = dataclasses.field(default_factory=lambda: jnp.eye(3))
     t_start_s: jax.Array = dataclasses.field(default_factory=lambda: jnp.zeros(()))
-    # the last cycle's required thrust (N), for the throttle switch's time derivative
-    thrust_required_prev_n: jax.Array = dataclasses.field(default_factory=lambda: jnp.zeros(()))
+    # the required thrust (N) of the last CROSSING_WINDOW_MAX cycles, newest last (0: none yet), for
+    # the throttle switch's time derivative
+    thrust_required_recent_n: jax.Array = dataclasses.field(
+        default_factory=lambda: jnp.zeros(CROSSING_WINDOW_MAX))
+
+    @property
+    def thrust_required_prev_n(self):
+        """The last cycle's required thrust (N)."""
+        return self.thrust_required_recent_n[-1]
 
     @property
     def tgo_s(self):
@@ -579,33 +598,43 @@ def body_from_guidance(attitude_rad):
     return euler_to_dcm(attitude_rad, "YZX")
 
 
-def ftp_switch(thrust_required_n, at_ftp, p: ThrottleParams, thrust_required_prev_n):
+def ftp_switch(thrust_required_n, at_ftp, p: ThrottleParams, thrust_required_recent_n):
     """The full-throttle switch of M-PD8: (at the FTP now, changed at this cycle, margin now,
-    margin at the last cycle). At the FTP (``at_ftp``): stay while f = F/F_rated ≥
-    ``ftp_exit_fraction``; else go there when f > ``ftp_entry_fraction``. The margins are f − the
-    threshold that applies, now and with the last cycle's F (``thrust_required_prev_n``), for the
-    switch's time derivative (:func:`lemsim.numerics.event_select`)."""
+    margin at the last cycle, margin ``crossing_window_cycles`` cycles ago). At the FTP
+    (``at_ftp``): stay while f = F/F_rated ≥ ``ftp_exit_fraction``; else go there when
+    f > ``ftp_entry_fraction``. The margins are f − the threshold that applies, now and with the
+    past cycles' F (``thrust_required_recent_n``, newest last, or the last cycle's alone; a window
+    not yet filled, an F of 0, gives the last cycle's), for the switch's time derivative (:func:`lemsim.numerics.event_select`)."""
     f = thrust_required_n / p.rated_thrust_n
     was_ftp = at_ftp > 0.5
     threshold = jnp.where(was_ftp, p.ftp_exit_fraction, p.ftp_entry_fraction)
     go_ftp = jnp.where(was_ftp, f >= p.ftp_exit_fraction, f > p.ftp_entry_fraction)
-    return go_ftp, go_ftp != was_ftp, f - threshold, thrust_required_prev_n / p.rated_thrust_n - threshold
+    recent = jnp.asarray(thrust_required_recent_n, dtype=f.dtype)
+    if recent.ndim == 0:                        # only the last cycle's F given
+        recent = jnp.zeros(CROSSING_WINDOW_MAX, f.dtype).at[-1].set(recent)
+    n = jnp.clip(jnp.round(p.crossing_window_cycles), 1, CROSSING_WINDOW_MAX).astype(jnp.int32)
+    f_window = recent[CROSSING_WINDOW_MAX - n]
+    filled = f_window > 0.0
+    f_window = jnp.where(filled, f_window, recent[-1])
+    n = jnp.where(filled, n, 1)
+    return (go_ftp, go_ftp != was_ftp, f - threshold, recent[-1] / p.rated_thrust_n - threshold,
+            f_window / p.rated_thrust_n - threshold, n)
 
 
-def throttle_command(thrust_required_n, at_ftp, p: ThrottleParams, thrust_required_prev_n=0.0):
+def throttle_command(thrust_required_n, at_ftp, p: ThrottleParams, thrust_required_recent_n=0.0):
     """DPS throttle inside its bands (M-PD8). Returns (throttle fraction, thrust N, at_ftp).
 
     At the FTP or not by :func:`ftp_switch`; below it the throttle is f = F/F_rated clipped to
     [``min_fraction``, ``max_throttleable_fraction``]. The derivative is the pathwise one; the
     guidance takes the switch time's derivative from :func:`ftp_thrust_vector`.
     """
-    go_ftp, _, _, _ = ftp_switch(thrust_required_n, at_ftp, p, thrust_required_prev_n)
+    go_ftp = ftp_switch(thrust_required_n, at_ftp, p, thrust_required_recent_n)[0]
     f = thrust_required_n / p.rated_thrust_n
     throttle = jnp.where(go_ftp, p.ftp_fraction, jnp.clip(f, p.min_fraction, p.max_throttleable_fraction))
     return throttle, throttle * p.rated_thrust_n, go_ftp.astype(jnp.float64)
 
 
-def ftp_thrust_vector(a_t, thrust_required_n, at_ftp, p: ThrottleParams, thrust_required_prev_n, mass_kg,
+def ftp_thrust_vector(a_t, thrust_required_n, at_ftp, p: ThrottleParams, thrust_required_recent_n, mass_kg,
                       g_from_site, fill_enabled):
     """Throttle, thrust and thrust direction of M-PD8 with the FTP switch time's derivative.
 
@@ -614,12 +643,15 @@ def ftp_thrust_vector(a_t, thrust_required_n, at_ftp, p: ThrottleParams, thrust_
     (a_T's direction otherwise). Their derivative is that of the thrust *vector* T = F û with the
     switch's time derivative (:func:`lemsim.numerics.event_select` on the vector: over the
     switching cycle the mean thrust gains (T_new − T_old) δt*/Δt, T_old what the other side of
-    the switch would have given this cycle), split into magnitude and direction. At the FTP the
+    the switch would have given this cycle; δt* from the demand's slope over the last
+    ``crossing_window_cycles``, since the 8-s altitude mixing moves it in steps), split into
+    magnitude and direction. At the FTP the
     thrust's excess goes into braking, so a later throttle recovery changes the braking, not the
     climb: the magnitude's saltation alone, applied along the new direction, put it into the
     vertical (docs/performance.md, "Where the derivative leaves the Monte Carlo")."""
-    throttle, thrust, at_ftp_new = throttle_command(thrust_required_n, at_ftp, p, thrust_required_prev_n)
-    go, flipped, m_now, m_prev = ftp_switch(thrust_required_n, at_ftp, p, thrust_required_prev_n)
+    throttle, thrust, at_ftp_new = throttle_command(thrust_required_n, at_ftp, p, thrust_required_recent_n)
+    go, flipped, m_now, m_prev, m_window, n_window = ftp_switch(thrust_required_n, at_ftp, p,
+                                                                thrust_required_recent_n)
     fill_on = fill_enabled & go
     a_dir = jnp.where(fill_on, fill_braking(a_t, thrust / mass_kg, g_from_site), a_t)
     # the vector on each side of the switch, as functions of the present inputs
@@ -627,7 +659,7 @@ def ftp_thrust_vector(a_t, thrust_required_n, at_ftp, p: ThrottleParams, thrust_
     f_band = jnp.clip(thrust_required_n / p.rated_thrust_n, p.min_fraction, p.max_throttleable_fraction) \
         * p.rated_thrust_n
     u_ftp = _unit(jnp.where(fill_enabled, fill_braking(a_t, f_ftp / mass_kg, g_from_site), a_t))
-    t_vec = event_select(go, flipped, f_ftp * u_ftp, f_band * _unit(a_t), m_now, m_prev)
+    t_vec = event_select(go, flipped, f_ftp * u_ftp, f_band * _unit(a_t), m_now, m_prev, m_window, n_window)
     f_model = _safe_norm(t_vec)
     scale = jax.lax.stop_gradient(_safe_norm(a_dir) / jnp.maximum(f_model, 1e-9))
     return (value_with_derivative(throttle, f_model / p.rated_thrust_n),
@@ -812,14 +844,15 @@ def guidance_cycle(targets: DescentTargets, state: GuidanceState, nav: NavInput,
     # the vertical and crossrange components are the commanded ones and braking takes the rest
     _, g_from_site = site_at(st, t)
     throttle, thrust, at_ftp, a_dir = ftp_thrust_vector(a_t, f_req, state.at_ftp, targets.throttle,
-                                                        state.thrust_required_prev_n, nav.mass_kg, g_from_site,
+                                                        state.thrust_required_recent_n, nav.mass_kg, g_from_site,
                                                         powered & (targets.ftp_braking_fill > 0.5))
     throttle = jnp.where(engine_off, 0.0, throttle)
     thrust = jnp.where(engine_off, 0.0, thrust)
     att = jnp.where(hold, state.attitude_cmd_rad, thrust_direction_angles(a_dir))
     tgt_pos = jnp.where(powered, r_d, site_now)
     tgt_vel = jnp.where(powered, v_d, jnp.cross(st.omega_moon_g, site_now))
-    new_state = replace(st, coeffs=coeffs, attitude_cmd_rad=att, at_ftp=at_ftp, thrust_required_prev_n=f_req)
+    new_state = replace(st, coeffs=coeffs, attitude_cmd_rad=att, at_ftp=at_ftp,
+                        thrust_required_recent_n=push_recent(state.thrust_required_recent_n, f_req))
     out = GuidanceOutput(phase=phase, tgo_s=jnp.where(powered, tgo, 0.0), thrust_accel_cmd_mps2=a_t,
                          thrust_cmd_n=thrust, thrust_required_n=f_req, throttle=throttle,
                          attitude_cmd_rad=att, body_from_g_cmd=body_from_guidance(att),

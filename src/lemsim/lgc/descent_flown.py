@@ -394,7 +394,8 @@ def guidance_cycle(targets: FlownTargets, state: dg.GuidanceState, nav: dg.NavIn
     tgt_pos = jnp.where(powered, r_tgt, site_now)
     tgt_vel = jnp.where(powered, v_tgt, jnp.cross(st.omega_moon_g, site_now))
     new_state = replace(st, tgo0_s=jnp.where(powered, t, 0.0), frame_g=jnp.where(powered, frame, state.frame_g),
-                        attitude_cmd_rad=att, at_ftp=at_ftp, thrust_required_prev_n=f_req,
+                        attitude_cmd_rad=att, at_ftp=at_ftp,
+                        thrust_required_recent_n=dg.push_recent(state.thrust_required_recent_n, f_req),
                         tgo_converged=jnp.where(powered, conv, state.tgo_converged))
     out = dg.GuidanceOutput(phase=phase, tgo_s=jnp.where(powered, t, 0.0), thrust_accel_cmd_mps2=a_dir,
                             thrust_cmd_n=thrust, thrust_required_n=f_req, throttle=throttle,

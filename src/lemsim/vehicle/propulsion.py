@@ -23,6 +23,7 @@ along ∓X) and two side jets (force along the quad's Y and Z directions).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -110,8 +111,29 @@ class PropulsionParams:
 
 
 def dps_throttle_limit(p: PropulsionParams, command):
-    """Commanded throttle fraction limited to the engine's [min, FTP] range."""
-    return jnp.clip(command, p.dps_min_throttle, p.dps_ftp)
+    """Commanded throttle fraction limited to the engine's [min, FTP] range.
+
+    The FTP stop passes the command's derivative on top of its own (:func:`_ftp_stop`): the LGC's
+    full-throttle command (FMAX / rated, 93.04 %) lies just above the engine's stop (93 %) and is a
+    constant, so the only derivative it carries is the switch time's saltation
+    (:func:`lemsim.numerics.event_select`: the cycle's mean command moving as the switch moves),
+    which a clip's zero slope would cut — the throttle's returns to the FTP had no derivative.
+    A command held above the stop with a derivative of its own (a dispersed manual throttle over
+    93 %) would pass it too."""
+    return _ftp_stop(jnp.maximum(command, p.dps_min_throttle), p.dps_ftp)
+
+
+@jax.custom_jvp
+def _ftp_stop(command, stop):
+    return jnp.minimum(command, stop)
+
+
+@_ftp_stop.defjvp
+def _ftp_stop_jvp(primals, tangents):
+    command, stop = primals
+    d_command, d_stop = tangents
+    above = command > stop
+    return jnp.minimum(command, stop), jnp.where(above, d_stop, 0.0) + d_command
 
 
 def dps_target_throttle(p: PropulsionParams, dps_on, command, staged):
