@@ -748,8 +748,7 @@ def test_the_throttle_recoverys_time_derivative_moves_the_braking_thrust_not_the
     a_T's up and cross components), on top of the pathwise δF along â_T. With the last four
     cycles' demand (``recent``) the slope is their secant over the window (4 cycles, the seed's
     8-s altitude mixing): for a demand linear in time the same as the last step's."""
-    p = D.default_throttle()
-    assert float(p.crossing_window_cycles) == 4.0
+    p = dataclasses.replace(D.default_throttle(), crossing_window_cycles=jnp.asarray(4.0))  # the LGC sets 4: 8-s mixing
     rated, f_ftp = float(p.rated_thrust_n), float(p.ftp_fraction * p.rated_thrust_n)
     m, up, cross = 10_000.0, 1.0, 0.2
     f_req = 0.59 * rated                                   # just below the exit, from 0.61 a cycle ago
@@ -773,3 +772,18 @@ def test_the_throttle_recoverys_time_derivative_moves_the_braking_thrust_not_the
     expected = a_t / np.linalg.norm(a_t) + m * (a_t - a_fill) * salt
     np.testing.assert_allclose(np.asarray(d_vec), expected, rtol=1e-9, atol=1e-12)
     assert float(d_vec[0]) == pytest.approx(up / np.linalg.norm(a_t), rel=1e-9)  # the vertical: pathwise only
+
+
+def test_the_ftp_switchs_window_is_the_mixing_period_in_cycles():
+    """``crossing_window_cycles`` 0 (default) takes the radar updates' period: the seed's 8-s
+    mixing over the 2-s cycle, 4; the flown schedule's every-cycle updates, 1; a value set wins."""
+    from lemsim.lgc.computer import LgcParams, crossing_window_cycles
+
+    p = LgcParams.default()
+    assert float(p.targets.throttle.crossing_window_cycles) == 0.0
+    assert float(crossing_window_cycles(p, 2.0)) == 8.0 / 2.0
+    flown = dataclasses.replace(p, mixing=dataclasses.replace(p.mixing, schedule=jnp.asarray(1.0)))
+    assert float(crossing_window_cycles(flown, 2.0)) == 1.0
+    set2 = dataclasses.replace(p, targets=dataclasses.replace(
+        p.targets, throttle=dataclasses.replace(p.targets.throttle, crossing_window_cycles=jnp.asarray(2.0))))
+    assert float(crossing_window_cycles(set2, 2.0)) == 2.0

@@ -330,6 +330,16 @@ def lpd_angles(p: LgcParams, gs: dg.GuidanceState, position_g, body_from_g):
     return elev, jnp.arctan2(l_b[1], jnp.hypot(l_b[0], l_b[2]))
 
 
+def crossing_window_cycles(p: LgcParams, dt_cycle):
+    """The cycles over which the FTP switch's derivative takes the demand's slope
+    (``ThrottleParams.crossing_window_cycles``; changes no value): the parameter where set (> 0),
+    else the period of the radar updates that move the demand in steps — the seed's mixing period
+    in LGC cycles (8 s / 2 s = 4), 1 with the flown schedule's updates every cycle."""
+    window = p.targets.throttle.crossing_window_cycles
+    from_mixing = jnp.where(p.mixing.schedule > 0.5, 1.0, jnp.round(p.mixing.period_s / dt_cycle))
+    return jnp.where(window > 0.0, window, from_mixing)
+
+
 def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_cycle):
     """One 2-s LGC cycle (steps 1–6 of the module docstring). Returns the new LgcState."""
     t = inp.time_s
@@ -399,7 +409,9 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
 
     # computed only in the cycles where some member restarts (members.any_member)
     gs_in = jax.lax.cond(any_member(restart), _initialize, lambda g: g, gs)
-    gs_new, out = df.select_cycle(p.guidance_law, p.targets, p.flown, gs_in, nav_in,
+    targets = replace(p.targets, throttle=replace(p.targets.throttle,
+                                                  crossing_window_cycles=crossing_window_cycles(p, dt_cycle)))
+    gs_new, out = df.select_cycle(p.guidance_law, targets, p.flown, gs_in, nav_in,
                                   jnp.where(restart, 0.0, dt_cycle))
     # the DOI program keeps the descent guidance as it was (its phase is set by _doi_frame)
     gs_new = jax.tree_util.tree_map(lambda a, b: jnp.where(descent_program, a, b), gs_new, gs)

@@ -165,9 +165,11 @@ class ThrottleParams:
     requirement exceeds ``ftp_entry_fraction`` (the FTP itself, 93.0 %: a demand the throttle
     range cannot meet by a wide margin); in between it is clipped to the throttleable maximum.
 
-    ``crossing_window_cycles`` (1 … ``CROSSING_WINDOW_MAX``) changes no value: the switch's time
-    derivative takes the demand's slope over that many cycles (:func:`lemsim.numerics.event_select`),
-    the period of the data that move the demand in steps — the seed's 8-s altitude mixing, 4 cycles.
+    ``crossing_window_cycles`` (0, or 1 … ``CROSSING_WINDOW_MAX``) changes no value: the switch's
+    time derivative takes the demand's slope over that many cycles
+    (:func:`lemsim.numerics.event_select`), the period of the data that move the demand in steps;
+    0 (default): the LGC's mixing period in cycles (``lgc.computer.crossing_window_cycles``: the
+    seed's 8-s mixing, 4; the flown schedule mixes every cycle, 1).
     """
 
     rated_thrust_n: jax.Array
@@ -176,7 +178,7 @@ class ThrottleParams:
     max_throttleable_fraction: jax.Array
     ftp_exit_fraction: jax.Array
     ftp_entry_fraction: jax.Array
-    crossing_window_cycles: jax.Array = dataclasses.field(default_factory=lambda: _f64(4.0))
+    crossing_window_cycles: jax.Array = dataclasses.field(default_factory=lambda: _f64(0.0))
 
 
 @pytree_dataclass
