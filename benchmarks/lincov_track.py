@@ -5,7 +5,7 @@ least-squares slopes of the same channels over a Monte Carlo's runs (its per-run
 per σ of the variable (the sample's σ).
 
     python benchmarks/lincov_track.py [--scenario FILE] [--wrt PATH[,PATH…]] [--runs 400]
-           [--every-s 5] [--mc DIR] [--out DIR]
+           [--every-s 5] [--mc DIR] [--out DIR] [--plot FILE.png]
 
 ``--mc DIR`` reads an existing ``lemsim montecarlo … --telemetry-every K`` folder (its
 ``montecarlo/`` folder) instead of running one. The slopes are an estimate of the mean response
@@ -95,6 +95,7 @@ def main() -> None:
     ap.add_argument("--every-s", type=float, default=5.0, help="sample interval (a multiple of the record)")
     ap.add_argument("--mc", type=Path, help="an existing montecarlo/ folder with per-run telemetry")
     ap.add_argument("--out", type=Path, default=Path("runs/lincov-track"))
+    ap.add_argument("--plot", type=Path, help="also draw the two columns against time in this PNG")
     a = ap.parse_args()
     from lemsim.sim import scenario
 
@@ -120,6 +121,40 @@ def main() -> None:
             d = tan[ch] * np.array([sigma[n] for n in names])
             cells.append("  ".join(f"{m:+9.3f} / {v:+9.3f}" for m, v in zip(slopes[t][ch], d)))
         print(f"{t:6.1f} | " + " | ".join(cells))
+    if a.plot is not None:
+        plot_track(a.plot, names, sigma, track, slopes, channels)
+        print(f"figure: {a.plot}")
+
+
+def plot_track(path: Path, names, sigma, track, slopes, channels) -> None:
+    """One panel per channel and variable: the runs' slope per σ (points) and the derivative per σ
+    (line) against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    units = {"true.altitude_m": "m", "true.altitude_rate_mps": "m/s", "lgc.mass_kg": "kg"}
+    times = [t for t, _ in track if t in slopes]
+    fig, axes = plt.subplots(len(channels), len(names), figsize=(5.5 * len(names), 2.6 * len(channels)),
+                             sharex=True, squeeze=False)
+    for r, ch in enumerate(channels):
+        for c, n in enumerate(names):
+            ax = axes[r][c]
+            ax.plot(times, [slopes[t][ch][c] for t in times], ".", ms=3, color="tab:gray", label="Monte Carlo slope")
+            ax.plot([t for t, _ in track], [tan[ch][c] * sigma[n] for _, tan in track], color="tab:blue",
+                    lw=1.2, label="derivative")
+            ax.axhline(0.0, color="k", lw=0.5)
+            ax.set_ylabel(f"{ch} per σ ({units.get(ch, '')})", fontsize=8)
+            if r == 0:
+                ax.set_title(f"per σ of {n} ({sigma[n]:.4g})", fontsize=9)
+            if r == len(channels) - 1:
+                ax.set_xlabel("time (s)")
+    axes[0][0].legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
