@@ -114,7 +114,10 @@ def test_a_switch_to_a_command_over_the_engines_stop_keeps_its_time_derivative()
 
     def fly(x0, stop):
         eng = SimpleNamespace(dps_min_throttle=0.1, dps_ftp=stop)
-        return _fly(x0, v1, v_cmd, lambda on, fl, a, b, m, mp: dps_throttle_limit(eng, event_select(on, fl, a, b, m, mp)))
+        def select(on, fl, a, b, m, mp):
+            return dps_throttle_limit(eng, event_select(on, fl, a, b, m, mp))
+
+        return _fly(x0, v1, v_cmd, select)
 
     x0s = jnp.linspace(-7.3, -2.1, 9)
     d_x0 = jax.vmap(lambda a: jax.jvp(lambda b: fly(b, 0.93), (a,), (1.0,))[1])(x0s)

@@ -606,7 +606,8 @@ def ftp_switch(thrust_required_n, at_ftp, p: ThrottleParams, thrust_required_rec
     (``at_ftp``): stay while f = F/F_rated ≥ ``ftp_exit_fraction``; else go there when
     f > ``ftp_entry_fraction``. The margins are f − the threshold that applies, now and with the
     past cycles' F (``thrust_required_recent_n``, newest last, or the last cycle's alone; a window
-    not yet filled, an F of 0, gives the last cycle's), for the switch's time derivative (:func:`lemsim.numerics.event_select`)."""
+    not yet filled, an F of 0, gives the last cycle's), for the switch's time derivative
+    (:func:`lemsim.numerics.event_select`)."""
     f = thrust_required_n / p.rated_thrust_n
     was_ftp = at_ftp > 0.5
     threshold = jnp.where(was_ftp, p.ftp_exit_fraction, p.ftp_entry_fraction)
