@@ -169,7 +169,8 @@ class ThrottleParams:
     time derivative takes the demand's slope over that many cycles
     (:func:`lemsim.numerics.event_select`), the period of the data that move the demand in steps;
     0 (default): the LGC's mixing period in cycles (``lgc.computer.crossing_window_cycles``: the
-    seed's 8-s mixing, 4; the flown schedule mixes every cycle, 1).
+    seed's 8-s mixing, 4; the flown schedule mixes every cycle, 1); called outside the LGC, 0 is
+    one cycle.
     """
 
     rated_thrust_n: jax.Array
