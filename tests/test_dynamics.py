@@ -167,3 +167,35 @@ def test_trim_command_points_the_thrust_through_the_cg():
         assert np.linalg.norm(np.cross(u, d / np.linalg.norm(d))) < 1e-12 and np.dot(u, d) > 0
 
     check()
+
+
+def test_held_forces_give_each_stages_torque_about_its_own_cg():
+    """The frame's engine forces are summed once about the body origin (``held_forces``) and
+    each RK4 stage takes the torque about its CG from them (``about_cg``): against the per-jet
+    sum Σ (r_j − c) × F_j + (r_pivot − c) × F_dps written out here in numpy, for random duties,
+    gimbal angles and CGs, and with a dry tank's engine switched off."""
+    from lemsim.vehicle import propulsion as prop
+
+    pp = PropulsionParams.default()
+    rng = np.random.default_rng(7)
+    pos, dirs = np.asarray(pp.rcs_jet_position_m), np.asarray(pp.rcs_jet_direction)
+    for _ in range(20):
+        duty = rng.uniform(0, 1, 16) * (rng.uniform(0, 1, 16) < 0.5)
+        gimbal = rng.uniform(-0.1, 0.1, 2)
+        thr, cg = rng.uniform(0.1, 0.93), rng.uniform(-0.3, 0.3, 3) + [3.0, 0.0, 0.0]
+        dps_on, rcs_on = float(rng.uniform() < 0.8), float(rng.uniform() < 0.8)
+        held = prop.held_forces(pp, thr, jnp.asarray(gimbal), 0.0, jnp.asarray(duty), 0.0)
+        force, torque, dps_flow, _, rcs_flow = (np.asarray(x) for x in prop.about_cg(
+            held, jnp.asarray(cg), dps_on, 1.0, rcs_on))
+        dy, dz = gimbal
+        u = np.array([np.cos(dy) * np.cos(dz), np.cos(dy) * np.sin(dz), -np.sin(dy)])
+        f_dps = dps_on * thr * float(pp.dps_rated_thrust_n) * u
+        f_jets = rcs_on * float(pp.rcs_thrust_n) * duty[:, None] * np.asarray(pp.rcs_jet_enabled)[:, None] * dirs
+        want_f = f_dps + f_jets.sum(0)
+        want_t = np.cross(np.asarray(pp.dps_pivot_m) - cg, f_dps) + np.cross(pos - cg, f_jets).sum(0)
+        np.testing.assert_allclose(force, want_f, rtol=0, atol=1e-9 * np.abs(want_f).max())
+        np.testing.assert_allclose(torque, want_t, rtol=0, atol=1e-9 * max(np.abs(want_t).max(), 1.0))
+        assert float(dps_flow) == pytest.approx(dps_on * thr * float(pp.dps_rated_thrust_n)
+                                                / float(pp.dps_exhaust_velocity_mps), rel=1e-14)
+        assert float(rcs_flow) == pytest.approx(rcs_on * float(pp.rcs_thrust_n) * duty.sum()
+                                                / float(pp.rcs_exhaust_velocity_mps), rel=1e-12)

@@ -20,7 +20,9 @@ torques here). Propellant masses are integrated with the state, so thrust/mass i
 integrator's order over a burn.
 
 One RK4 step per base frame; forces are held over the frame (zero-order hold of the
-controls, as the simulator's frame-synchronous computer did).
+controls, as the simulator's frame-synchronous computer did): the engines' body-axis forces and
+their moments about the body origin are formed once a frame (``propulsion.held_forces``), and
+each stage takes the torque about its own CG from them (``propulsion.about_cg``).
 """
 
 from __future__ import annotations
@@ -73,18 +75,17 @@ def at_rest_on_the_moon(position_s_m, body_from_s, s_from_m, omega_m_radps):
     return pos, jnp.cross(omega_m_radps, pos), dcm_to_quat(g), g @ omega_m_radps
 
 
-def derivatives(s: RigidState, c: Controls, mass_p, prop_p, gravity: GravityParams, s_from_m=None):
-    """Time derivative of the rigid state, with the forces of this frame and the Moon's
-    orientation ``s_from_m`` at this instant (None: a Moon fixed in M); ``mass_p`` is the mass
-    model's parts or their ``mass.MassTable``."""
+def derivatives(s: RigidState, held: prop.HeldForces, staged, mass_p, gravity: GravityParams, s_from_m=None):
+    """Time derivative of the rigid state, with the frame's held engine forces ``held``
+    (``propulsion.held_forces`` of the frame's controls; an engine whose tank is dry gives none)
+    and the Moon's orientation ``s_from_m`` at this instant (None: a Moon fixed in M);
+    ``mass_p`` is the mass model's parts or their ``mass.MassTable``."""
     mp = mass_model.mass_properties(mass_p, s.dps_propellant_kg, s.aps_propellant_kg,
-                                    s.rcs_propellant_kg, c.staged)
+                                    s.rcs_propellant_kg, staged)
     have_dps = (s.dps_propellant_kg > 0.0).astype(jnp.float64)
     have_aps = (s.aps_propellant_kg > 0.0).astype(jnp.float64)
     have_rcs = (s.rcs_propellant_kg > 0.0).astype(jnp.float64)
-    force_b, torque_b, dps_flow, aps_flow, rcs_flow = prop.forces_and_torques(
-        prop_p, mp.cg_m, c.dps_thrust_fraction * have_dps, c.dps_gimbal_rad,
-        c.aps_on * have_aps, c.rcs_duty * have_rcs, c.staged)
+    force_b, torque_b, dps_flow, aps_flow, rcs_flow = prop.about_cg(held, mp.cg_m, have_dps, have_aps, have_rcs)
     g = quat_to_dcm(s.attitude_q)
     accel = gravity_m(gravity, s.position_m, s_from_m) + matvec3(g.T, force_b) / mp.mass_kg
     w = s.omega_body_radps
@@ -111,14 +112,17 @@ def _leaves(s: RigidState):
 
 
 def rk4_step(s: RigidState, c: Controls, mass_p, prop_p, gravity: GravityParams, dt,
-             moon: MoonRotation | None = None, t_s=0.0) -> RigidState:
+             moon: MoonRotation | None = None, t_s=0.0, held: prop.HeldForces | None = None) -> RigidState:
     """One classical Runge–Kutta step from time ``t_s`` (the gravity field turns with ``moon``;
-    None: a Moon fixed in M); the quaternion is renormalised afterwards."""
+    None: a Moon fixed in M); the quaternion is renormalised afterwards. ``held``: the frame's
+    ``propulsion.held_forces`` of ``c`` when the caller has them already."""
     if moon is None:
         a0 = a_half = a1 = None
     else:                                   # the Moon's orientation at the three RK4 times
         a0, a_half, a1 = (s_from_m_at(moon, t) for t in (t_s, t_s + 0.5 * dt, t_s + dt))
-    f = lambda st, a: derivatives(st, c, mass_p, prop_p, gravity, a)  # noqa: E731
+    if held is None:
+        held = prop.held_forces(prop_p, c.dps_thrust_fraction, c.dps_gimbal_rad, c.aps_on, c.rcs_duty, c.staged)
+    f = lambda st, a: derivatives(st, held, c.staged, mass_p, gravity, a)  # noqa: E731
     k1 = f(s, a0)
     k2 = f(_axpy(0.5 * dt, k1, s), a_half)
     k3 = f(_axpy(0.5 * dt, k2, s), a_half)

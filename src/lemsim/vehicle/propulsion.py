@@ -237,30 +237,58 @@ def rcs_direct_requests(p: PropulsionParams, deflection, translation, dt_s):
     return jnp.maximum(rot, trans)
 
 
-def forces_and_torques(p: PropulsionParams, cg_m, dps_thrust_fraction, dps_gimbal, aps_on,
-                       rcs_duty, staged):
-    """Body-axis force (N), torque about the CG (N m) and propellant flows (kg/s).
+@pytree_dataclass
+class HeldForces:
+    """The engines' forces over one frame with the controls held, about the body origin: each
+    engine's body-axis force (N) and its moment Σ r × F about the origin (N m), and the
+    propellant flows (kg/s). :func:`about_cg` gives force and torque about any CG from them: the
+    jets' torque about a CG c is Σ (r_j − c) × F_j = Σ r_j × F_j − c × Σ F_j, so the 16 jets are
+    summed once a frame, not at every RK4 stage (whose CG moves with the propellant)."""
 
-    ``dps_thrust_fraction`` is the actual throttle (0 when the engine is off), ``rcs_duty`` the
-    fraction (0–1) of the current frame each jet is on. Returns
-    (force_b, torque_b, dps_flow, aps_flow, rcs_flow).
-    """
+    force_dps: Array
+    force_aps: Array
+    force_rcs: Array
+    moment_dps: Array
+    moment_aps: Array
+    moment_rcs: Array
+    dps_flow: Array
+    aps_flow: Array
+    rcs_flow: Array
+
+
+def held_forces(p: PropulsionParams, dps_thrust_fraction, dps_gimbal, aps_on, rcs_duty, staged) -> HeldForces:
+    """The forces and origin moments of a frame's held controls: ``dps_thrust_fraction`` the
+    actual throttle (0 when the engine is off), ``rcs_duty`` the fraction (0–1) of the frame each
+    jet is on."""
     on_descent = 1.0 - staged
     f_dps = on_descent * dps_thrust_fraction * p.dps_rated_thrust_n
-    u_dps = dps_thrust_direction(dps_gimbal)
-    force_dps = f_dps * u_dps
-    torque_dps = jnp.cross(p.dps_pivot_m - cg_m, force_dps)
-
+    force_dps = f_dps * dps_thrust_direction(dps_gimbal)
     f_aps = aps_on * staged * p.aps_thrust_n
     force_aps = f_aps * jnp.array([1.0, 0.0, 0.0])
-    torque_aps = jnp.cross(p.aps_position_m - cg_m, force_aps)
-
     f_jets = p.rcs_thrust_n * rcs_duty * p.rcs_jet_enabled            # (16,)
     force_jets = f_jets[:, None] * p.rcs_jet_direction                 # (16, 3)
-    torque_jets = jnp.cross(p.rcs_jet_position_m - cg_m, force_jets)
-    force = force_dps + force_aps + ordered_sum(force_jets)
-    torque = torque_dps + torque_aps + ordered_sum(torque_jets)
-    return (force, torque,
-            f_dps / p.dps_exhaust_velocity_mps,
-            f_aps / p.aps_exhaust_velocity_mps,
-            ordered_sum(f_jets) / p.rcs_exhaust_velocity_mps)
+    return HeldForces(
+        force_dps=force_dps, force_aps=force_aps, force_rcs=ordered_sum(force_jets),
+        moment_dps=jnp.cross(p.dps_pivot_m, force_dps), moment_aps=jnp.cross(p.aps_position_m, force_aps),
+        moment_rcs=ordered_sum(jnp.cross(p.rcs_jet_position_m, force_jets)),
+        dps_flow=f_dps / p.dps_exhaust_velocity_mps, aps_flow=f_aps / p.aps_exhaust_velocity_mps,
+        rcs_flow=ordered_sum(f_jets) / p.rcs_exhaust_velocity_mps)
+
+
+def about_cg(h: HeldForces, cg_m, dps=1.0, aps=1.0, rcs=1.0):
+    """(force_b, torque_b about ``cg_m``, dps_flow, aps_flow, rcs_flow) of the held forces, each
+    engine scaled by its factor (the dynamics' propellant-left switches: 0 once a tank is dry)."""
+    def part(k, f, m):
+        return k * f, k * (m - jnp.cross(cg_m, f))
+    fd, td = part(dps, h.force_dps, h.moment_dps)
+    fa, ta = part(aps, h.force_aps, h.moment_aps)
+    fr, tr = part(rcs, h.force_rcs, h.moment_rcs)
+    return fd + fa + fr, td + ta + tr, dps * h.dps_flow, aps * h.aps_flow, rcs * h.rcs_flow
+
+
+def forces_and_torques(p: PropulsionParams, cg_m, dps_thrust_fraction, dps_gimbal, aps_on,
+                       rcs_duty, staged):
+    """Body-axis force (N), torque about the CG (N m) and propellant flows (kg/s):
+    :func:`about_cg` of :func:`held_forces`. Returns (force_b, torque_b, dps_flow, aps_flow,
+    rcs_flow)."""
+    return about_cg(held_forces(p, dps_thrust_fraction, dps_gimbal, aps_on, rcs_duty, staged), cg_m)
