@@ -180,6 +180,44 @@ def test_lemsim_sensitivity_with_the_dispersions_writes_the_same_prediction(toy,
     assert bad.exit_code == 2 and "one of them" in bad.output
 
 
+def test_lemsim_sensitivity_check_flies_each_dispersion_at_one_sigma(toy, tmp_path):
+    """``--dispersions --check``: two runs per variable at its mean ± σ. The drop's touchdown
+    point is linear in the dispersed position and velocity, so the runs' slopes are the
+    derivative (nothing flagged, central slopes = Jacobian); its horizontal speed is the norm of
+    the drift, convex, and ±σ of v_y (0.4 m/s against a 0.3 m/s drift along it) brings it near
+    zero: flagged nonlinear, left slope < derivative < right slope. The refusals of --step."""
+    from typer.testing import CliRunner
+
+    from lemsim.cli import app
+    from lemsim.sim.provenance import to_toml
+
+    _, _, _, _, data = toy
+    path = tmp_path / "drop.toml"
+    path.write_text(to_toml(data))
+    runner = CliRunner()
+    res = runner.invoke(app, ["sensitivity", str(path), "--dispersions", "--check", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert "derivatives flagged" in res.output, res.output
+    c = json.loads((tmp_path / "hop" / "sensitivity" / "check.json").read_text())
+    assert c["steps"] == pytest.approx([W_POS / math.sqrt(3.0), S_VY, c["steps"][2]], rel=1e-12)
+    assert 0.0 < c["steps"][2] < S_VZ                 # the truncated normal's σ, narrower than its parent's
+    for f in ("touchdown_latitude_deg", "touchdown_longitude_deg"):
+        i = c["figures"].index(f)
+        jac, central = np.array(c["jacobian"][i]), np.array(c["central"][i])
+        assert np.all(np.abs(central - jac) <= 1e-6 * np.max(np.abs(jac))), (f, jac, central)
+        assert c["flags"][i] == ["", "", ""]
+    i = c["figures"].index("touchdown_horizontal_speed_mps")
+    assert "nonlinear" in c["flags"][i][1] and c["left"][i][1] < c["jacobian"][i][1] < c["right"][i][1], c["flags"]
+    assert "touchdown_horizontal_speed_mps / state.lem.velocity_mps[1]: nonlinear" in res.output
+    for args, why in [(["--dispersions", "--check", "--step", "1"], "σ"), (["--wrt", "mass.descent_dry_kg", "--check"], "--step"),
+                      (["--wrt", "mass.descent_dry_kg", "--step", "1"], "for --check"),
+                      (["--wrt", "mass.descent_dry_kg,mass.ascent_dry_kg", "--check", "--step", "1,2,3"], "3 values"),
+                      (["--wrt", "mass.descent_dry_kg", "--check", "--step", "-1"], "positive")]:
+        bad = runner.invoke(app, ["sensitivity", str(path), *args, "--out", str(tmp_path / "refused")])
+        assert bad.exit_code == 2 and why in bad.output, (args, bad.output)
+        assert not (tmp_path / "refused").exists()
+
+
 # --- the moments and the refusals (no runs) ----------------------------------------------------
 
 

@@ -4,6 +4,7 @@ the local run, and the gear verdict."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -328,6 +329,11 @@ def test_the_commands_run_a_monte_carlo_and_rerun_a_run(local, tmp_path):
         assert mc.rows_equal(rows[i], {k: v[i] for k, v in got.items()}), i
     res = runner.invoke(app, ["rerun", str(tmp_path / "hop" / "montecarlo"), "1", "--no-report"])
     assert res.exit_code == 0 and "equal to its row in runs.parquet" in res.output, res.output
+    # fewer runs than the default batch: one batch of that many, and montecarlo.json says so
+    res = runner.invoke(app, ["montecarlo", str(path), "--runs", "2", "--out", str(tmp_path / "two"), "--no-report"])
+    assert res.exit_code == 0, res.output
+    meta = json.loads((tmp_path / "two" / "hop" / "montecarlo" / "montecarlo.json").read_text())
+    assert meta["runs"] == 2 and meta["batch"] == 2, meta
     bad = runner.invoke(app, ["rerun", str(tmp_path / "hop" / "montecarlo"), "7"])
     assert bad.exit_code == 2 and "not in" in bad.output
     data = hop(dispersions={"params": {"propulsion.dps_isp_s": {"dist": "normal", "sigma": 1.0}}})

@@ -3,6 +3,7 @@ central finite differences of single runs, on a short powered hop to touchdown."
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -96,6 +97,66 @@ def test_the_propellants_derivative_is_the_mean_slope_as_the_touchdown_record_mo
     flow = 0.5 * float(built.params.propulsion.dps_rated_thrust_n) / float(
         built.params.propulsion.dps_exhaust_velocity_mps)
     assert result.jacobian[row, j] == pytest.approx(-flow * result.jacobian[t_row, j], rel=1e-6)
+
+
+def test_the_check_classifies_analytic_functions():
+    """``derivative_check.classify`` on functions whose slopes are known: a line and a smooth
+    curve over a small step (no flag), |x| at its vertex (one-sided slopes −1 and +1: nonlinear,
+    and a derivative of 1 is not the mean slope 0: differs), x² over a step as large as the point
+    (nonlinear, but the derivative is the central slope), a wrong derivative (differs), a run that
+    ended otherwise (ends) and a figure that does not move (no flag)."""
+    from lemsim.analysis.derivative_check import classify
+
+    x0, h = np.array([2.0, 0.0, 1.0, 2.0, 2.0, 5.0]), np.array([1e-3, 0.1, 1.0, 1e-3, 1e-3, 1e-3])
+    cases = [  # (f, derivative at x0)
+        (lambda x: 3.0 * x + 1.0, lambda x: 3.0),
+        (np.abs, lambda x: 1.0),
+        (lambda x: x ** 2, lambda x: 2.0 * x),
+        (np.sin, lambda x: 2.0 * np.cos(x)),      # a derivative twice the true one
+        (np.exp, lambda x: np.exp(x)),            # its + run ends: NaN
+        (lambda x: 0.0 * x + 7.0, lambda x: 0.0),
+    ]
+    n = len(cases)
+    values = np.array([f(x0[k]) for k, (f, _) in enumerate(cases)])
+    minus = np.full((n, n), np.nan)
+    plus = np.full((n, n), np.nan)
+    jac = np.zeros((n, n))
+    for k, (f, d) in enumerate(cases):        # figure k depends on variable k only
+        for j in range(n):
+            minus[k, j] = f(x0[k] - (h[j] if j == k else 0.0))
+            plus[k, j] = f(x0[k] + (h[j] if j == k else 0.0))
+        jac[k, k] = d(x0[k])
+    plus[4, 4] = np.nan
+    flags = classify(values, minus, plus, jac, h)
+    assert [flags[k][k] for k in range(n)] == ["", "nonlinear,differs", "nonlinear", "differs", "ends", ""]
+    assert all(flags[i][j] == "" for i in range(n) for j in range(n) if i != j and j != 4)
+
+
+def test_the_check_sets_the_runs_slopes_beside_the_derivative(hop_jacobian):
+    """``lemsim sensitivity --check`` on the hop: with the small steps of the finite-difference
+    test the derivative describes the runs (no flag on the pathwise figures), and the runs'
+    slopes are the finite differences of the summary figures (another path to the figures); the
+    propellant left, whose derivative is the mean slope of a staircase in records, is flagged
+    where a step keeps the contact in its record (the runs move it by nothing) and not over a
+    span of several records; a Jacobian twice the true one is flagged."""
+    from lemsim.analysis import derivative_check as dcheck
+
+    built, result = hop_jacobian
+    c = dcheck.check(built, result, np.array([h for _, h in STEPS]))
+    rows = [result.figures.index(f) for f in PATHWISE]
+    assert all(c.flags[i][j] == "" for i in rows for j in range(len(STEPS))), c.table()
+    name, h = STEPS[3]                                                   # mass.descent_dry_kg
+    fd = (_figures(built, name, h) - _figures(built, name, -h)) / (2.0 * h)
+    np.testing.assert_allclose(c.central[rows, 3], fd[:len(PATHWISE)], rtol=1e-9, atol=1e-12)
+    prop = result.figures.index("dps_propellant_left_kg")
+    # the velocities and the dry mass change no flow: a small step leaves the propellant as it is
+    assert np.all(c.central[prop, 1:4] == 0.0) and all("differs" in f for f in c.flags[prop][1:4]), c.flags[prop]
+    one = dataclasses.replace(result, wrt=[name], jacobian=result.jacobian[:, [3]], nominal=[result.nominal[3]])
+    wide = dcheck.check(built, one, np.array([250.0]))                  # the contact moves by records
+    assert "differs" not in wide.flags[prop][0], wide.table()
+    doubled = dcheck.classify(c.values, c.minus, c.plus, 2.0 * c.jacobian, c.steps)
+    assert all("differs" in doubled[i][j] for i in rows for j in range(len(STEPS))
+               if abs(c.jacobian[i, j]) * c.steps[j] > 1e-6 * (abs(c.values[i]) + 1.0))
 
 
 def test_an_unknown_variable_is_refused_with_the_nearest_names():

@@ -459,8 +459,21 @@ def sensitivity(scenario: str = typer.Argument(..., help="Built-in scenario name
                                                  help="Instead of --wrt: the scenario's [dispersions] (normal, "
                                                       "truncated normal, uniform), the Jacobian at their mean "
                                                       "point, and the linear covariance (lincov.json)."),
-                out: Path = typer.Option(Path("runs"), "--out", help="Outputs go to OUT/<scenario>/sensitivity/.")):
+                out: Path = typer.Option(Path("runs"), "--out", help="Outputs go to OUT/<scenario>/sensitivity/."),
+                check: bool = typer.Option(False, "--check",
+                                           help="Also fly each variable at x ± step and set the runs' slopes "
+                                                "beside the derivative (check.txt, check.json), flagging "
+                                                "'nonlinear' (one-sided slopes disagree: a kink or a curve), "
+                                                "'differs' (the derivative is not the runs' mean slope) and "
+                                                "'ends' (a run ended otherwise)."),
+                step: str = typer.Option(None, "--step",
+                                         help="With --check and --wrt: the step h in each variable's units, one "
+                                              "for all or one per variable, comma-separated (with --dispersions "
+                                              "each variable's σ).")):
     """Jacobian of the summary figures w.r.t. parameters through the whole run (forward-mode autodiff)."""
+    import numpy as np
+
+    from lemsim.analysis import derivative_check as dcheck
     from lemsim.analysis import lincov as lincov_mod
     from lemsim.analysis import sensitivity as sens_mod
     from lemsim.api import OutputError, prepare_output
@@ -483,7 +496,8 @@ def sensitivity(scenario: str = typer.Argument(..., help="Built-in scenario name
                     "--dispersions: no normal, truncated normal or uniform dispersion to linearise (left out: "
                     + ", ".join(x["name"] for x in excluded) + ")")
             wrt = ",".join(v.wrt for v in variables)
-        sens_mod.parse_wrt(wrt, built.params, built.state)
+        names = sens_mod.parse_wrt(wrt, built.params, built.state)
+        steps = _check_steps(check, step, variables, len(names))
         target, staging = prepare_output(out / scn.name, "sensitivity")
     except (scenario_mod.ScenarioError, OutputError) as exc:
         _refuse(str(exc))
@@ -502,14 +516,28 @@ def sensitivity(scenario: str = typer.Argument(..., help="Built-in scenario name
     except NonFiniteError as exc:
         console.print(f"[red]the run went non-finite: {escape(str(exc))}[/red]")
         raise typer.Exit(3)
+    checked = None
+    if steps is not None:
+        at = built if variables is None else lincov_mod.at_mean(built, variables)
+        bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                       TextColumn("{task.completed:,.0f}/{task.total:,.0f} runs"), TimeElapsedColumn(), console=console)
+        task = bar.add_task(f"{scn.name} (runs at ±step)", total=2 * len(steps) + 1)
+        try:
+            with bar:
+                checked = dcheck.check(at, result, steps, progress=lambda k, n: bar.update(task, completed=k))
+        except NonFiniteError as exc:
+            console.print(f"[red]a run at ±step went non-finite: {escape(str(exc))}[/red]")
+            raise typer.Exit(3)
     files = sens_mod.write(result, staging, scn.name)
+    if checked is not None:
+        files += dcheck.write(checked, staging, scn.name)
     if lc is not None:
         ref = lincov_mod.reference_of(built)
         if ref is None and math.isfinite(lc.figure(lincov_mod.LAT)[0]):
             ref = (lc.figure(lincov_mod.LAT)[0], lc.figure(lincov_mod.LON)[0])
         files.append(lincov_mod.write(lc, staging / "lincov.json", ref,
                                       float(built.params.terrain.reference_radius_m)))
-    for old in [*target.glob("sensitivity.*"), *target.glob("lincov.json")]:
+    for old in [*target.glob("sensitivity.*"), *target.glob("lincov.json"), *target.glob("check.*")]:
         old.unlink()
     for f in files:
         f.replace(target / f.name)
@@ -517,8 +545,41 @@ def sensitivity(scenario: str = typer.Argument(..., help="Built-in scenario name
     typer.echo(result.table())
     if lc is not None:
         _print_lincov(target / "lincov.json")
+    if checked is not None:
+        flagged = checked.flagged()
+        console.print(f"check (runs at ±step): {len(flagged)} of {len(checked.wrt) * int(np.isfinite(checked.values).sum())} "
+                      "derivatives flagged" + (":" if flagged else ""), soft_wrap=True, highlight=False)
+        for f, w, why in flagged:
+            console.print(f"  {f} / {w}: {why}", soft_wrap=True, highlight=False)
     console.print(f"end reason {result.end_reason} at {result.end_time_s:,.1f} s; outputs in {target}/",
                   soft_wrap=True, highlight=False)
+
+
+def _check_steps(check: bool, step: str | None, variables, n: int):
+    """The --check steps (one per variable), or None without --check; refuses bad combinations."""
+    import numpy as np
+
+    if not check:
+        if step is not None:
+            _refuse("--step is for --check")
+        return None
+    if variables is not None:
+        if step is not None:
+            _refuse("--step: with --dispersions the steps are the dispersions' σ")
+        return np.array([v.sigma for v in variables])
+    if step is None:
+        _refuse("--check with --wrt needs --step H[,H…] (the variables' units)")
+    try:
+        h = np.array([float(x) for x in step.split(",")])
+    except ValueError:
+        _refuse(f"--step {step!r}: give numbers, comma-separated")
+    if h.size == 1:
+        h = np.full(n, h[0])
+    if h.size != n:
+        _refuse(f"--step: {h.size} values for {n} variables (give one for all or one per variable)")
+    if not np.all(np.isfinite(h)) or np.any(h <= 0.0):
+        _refuse(f"--step {step!r}: every step must be positive and finite")
+    return h
 
 
 @app.command()

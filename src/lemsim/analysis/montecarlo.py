@@ -489,7 +489,7 @@ def montecarlo(scenario, runs: int, out_dir: str | Path = "runs", batch: int | N
                              float(built.params.terrain.reference_radius_m))
             meta["lincov"] = {f: {"mean": m, "sigma": sd} for f, m, sd in zip(lc.figures, lc.mean, lc.sigma)
                               if math.isfinite(m) and math.isfinite(sd)}
-    meta.update({"scenario": scn.name, "runs": runs, "batch": batch, "seed": plan.seed,
+    meta.update({"scenario": scn.name, "runs": runs, "batch": min(batch, runs), "seed": plan.seed,  # as flown
                  "dispersions": [e.name for e in plan.entries], "wall_time_s": wall,
                  "runs_per_s": runs / wall if wall > 0 else None,
                  "workers": None if client is None else len(client.scheduler_info()["workers"]),
