@@ -130,6 +130,9 @@ def test_the_check_classifies_analytic_functions():
     flags = classify(values, minus, plus, jac, h)
     assert [flags[k][k] for k in range(n)] == ["", "nonlinear,differs", "nonlinear", "differs", "ends", ""]
     assert all(flags[i][j] == "" for i in range(n) for j in range(n) if i != j and j != 4)
+    # the loop's own scatter: 1.0 on the line, over a quarter of its ±h response (3e-3), hides its slopes
+    scattered = classify(values, minus, plus, jac, h, scatter=[1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert [scattered[k][k] for k in range(n)] == ["scatter", "nonlinear,differs", "nonlinear", "differs", "ends", ""]
 
 
 def test_the_check_sets_the_runs_slopes_beside_the_derivative(hop_jacobian):
@@ -138,12 +141,15 @@ def test_the_check_sets_the_runs_slopes_beside_the_derivative(hop_jacobian):
     slopes are the finite differences of the summary figures (another path to the figures); the
     propellant left, whose derivative is the mean slope of a staircase in records, is flagged
     where a step keeps the contact in its record (the runs move it by nothing) and not over a
-    span of several records; a Jacobian twice the true one is flagged."""
+    span of several records; a Jacobian twice the true one is flagged. The hop has no scatter of
+    its own: its runs at ±1e-6 of the steps move the figures by their linear response."""
     from lemsim.analysis import derivative_check as dcheck
 
     built, result = hop_jacobian
     c = dcheck.check(built, result, np.array([h for _, h in STEPS]))
     rows = [result.figures.index(f) for f in PATHWISE]
+    linear = np.abs(c.jacobian) @ (dcheck.SCATTER_STEP * c.steps)
+    assert np.all(c.scatter[rows] <= 2.0 * linear[rows] + 1e-12 * (1.0 + np.abs(c.values[rows]))), (c.scatter, linear)
     assert all(c.flags[i][j] == "" for i in rows for j in range(len(STEPS))), c.table()
     name, h = STEPS[3]                                                   # mass.descent_dry_kg
     fd = (_figures(built, name, h) - _figures(built, name, -h)) / (2.0 * h)

@@ -521,7 +521,7 @@ def sensitivity(scenario: str = typer.Argument(..., help="Built-in scenario name
         at = built if variables is None else lincov_mod.at_mean(built, variables)
         bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
                        TextColumn("{task.completed:,.0f}/{task.total:,.0f} runs"), TimeElapsedColumn(), console=console)
-        task = bar.add_task(f"{scn.name} (runs at ±step)", total=2 * len(steps) + 1)
+        task = bar.add_task(f"{scn.name} (runs at ±step)", total=2 * len(steps) + 1 + len(dcheck.SCATTER_MOVES))
         try:
             with bar:
                 checked = dcheck.check(at, result, steps, progress=lambda k, n: bar.update(task, completed=k))
@@ -547,10 +547,19 @@ def sensitivity(scenario: str = typer.Argument(..., help="Built-in scenario name
         _print_lincov(target / "lincov.json")
     if checked is not None:
         flagged = checked.flagged()
-        console.print(f"check (runs at ±step): {len(flagged)} of {len(checked.wrt) * int(np.isfinite(checked.values).sum())} "
-                      "derivatives flagged" + (":" if flagged else ""), soft_wrap=True, highlight=False)
-        for f, w, why in flagged:
+        told = [x for x in flagged if x[2] != "scatter"]
+        scattered = sorted({f for f, _, why in flagged if why == "scatter"}, key=checked.figures.index)
+        n = len(checked.wrt) * int(np.isfinite(checked.values).sum())
+        console.print(f"check (runs at ±step): {len(flagged)} of {n} derivatives flagged"
+                      + (f", {len(flagged) - len(told)} of them 'scatter'" if scattered else "")
+                      + (":" if told else ""), soft_wrap=True, highlight=False)
+        for f, w, why in told:
             console.print(f"  {f} / {w}: {why}", soft_wrap=True, highlight=False)
+        if scattered:
+            d = {f: checked.scatter[checked.figures.index(f)] for f in scattered}
+            console.print("  scatter — the loop's own scatter D hides the slope over ±step (single runs cannot check "
+                          "these; a Monte Carlo fit can): " + ", ".join(f"{f} (D {d[f]:.3g})" for f in scattered),
+                          soft_wrap=True, highlight=False)
     console.print(f"end reason {result.end_reason} at {result.end_time_s:,.1f} s; outputs in {target}/",
                   soft_wrap=True, highlight=False)
 
