@@ -16,7 +16,6 @@ from mc_scenarios import hop  # noqa: E402
 
 from lemsim.analysis import sensitivity as sens  # noqa: E402
 from lemsim.analysis.summary import summarize  # noqa: E402
-from lemsim.pytree import replace_path  # noqa: E402
 from lemsim.sim import scenario  # noqa: E402
 from lemsim.sim.run import run  # noqa: E402
 
@@ -33,21 +32,9 @@ PATHWISE = CHECKED[:-1]
 def _figures(built, name, delta):
     """Summary figures (from the telemetry and the touchdown record) of a single run with the
     variable moved by ``delta``."""
-    p, s = built.params, built.state
-    table, path = ("state", name[6:]) if name.startswith("state.") else ("params", name)
-    leaf, _, k = path.partition("[")
-    root = s if table == "state" else p
-    from lemsim.sim.events import get_path
+    from lemsim.analysis.derivative_check import moved
 
-    value = np.array(get_path(root, leaf), dtype=float)
-    if k:
-        value[int(k[:-1])] += delta
-    else:
-        value = value + delta
-    if table == "state":
-        s = replace_path(s, leaf, value)
-    else:
-        p = replace_path(p, leaf, value)
+    p, s = moved(built, sens.parse_wrt(name, built.params, built.state)[0], delta)
     final, reason, tel = run(p, s, built.config)
     assert reason == "touchdown"
     summary = summarize("hop", built.scenario.epoch_utc, reason, tel, p, final)
