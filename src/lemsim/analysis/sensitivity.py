@@ -103,7 +103,7 @@ def _get(obj, path):
 
 
 def _is_float(x) -> bool:
-    return jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)
+    return jnp.issubdtype(x.dtype if hasattr(x, "dtype") else np.result_type(x), jnp.floating)
 
 
 def _split(tree):
@@ -132,7 +132,7 @@ def _tangents(tree, wrt: list[Wrt], table: str):
                     t[j] = 1.0
                 else:
                     t[j, w.element] = 1.0
-        out.append(jnp.asarray(t))
+        out.append(t)                      # host arrays: the chunk's call moves the ones it takes
     return out
 
 
@@ -313,8 +313,10 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
     pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff = tangent_sets(p, s, wrt)
     tp = _pick(_tangents(p, wrt, "params"), p_diff)
     ts = _pick(_tangents(s, wrt, "state"), s_diff)
-    jvp_chunk = _jvp_chunk_fn(cfg.frames_per_record, cfg.records_per_chunk, p_def, p_mask, s_def, s_mask,
-                              p_diff, s_diff)
+    # chunks of at most CHUNK_RECORDS records: the run is pushed forward to its chunk's end after the
+    # touchdown, which costs the tangents too (the built-ins' 50 records are kept)
+    rpc = min(cfg.records_per_chunk, CHUNK_RECORDS)
+    jvp_chunk = _jvp_chunk_fn(cfg.frames_per_record, rpc, p_def, p_mask, s_def, s_mask, p_diff, s_diff)
     record_dt = cfg.frames_per_record * float(p.dt_s)
     end_record = int(round(cfg.duration_s / record_dt))
     done = 0
@@ -329,7 +331,7 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
     while done < end_record:
         (sf, tel), (ts, tel_tan), (si, tel_i) = jvp_chunk(pf, pi, sf, si, tp, ts)
         tel_np = {k: np.asarray(v) for k, v in tel.items()}
-        n = min(cfg.records_per_chunk, end_record - done)
+        n = min(rpc, end_record - done)
         finite = tel_np["finite"] > 0.5
         if not finite[:n].all():
             raise NonFiniteError(int(np.asarray(tel_i["frame"])[int(np.argmin(finite[:n]))]),
@@ -359,17 +361,8 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
     last_tan = {"dps.propellant_kg": tel_tan["dps.propellant_kg"][:, k],
                 "dps.flow_kgps": jnp.zeros(tel_tan["dps.propellant_kg"].shape[0])}
     has_lgc = p.lgc is not None and s.lgc is not None and float(p.lgc.program) < 0.5
-    pd, pc = _pick(pf, p_diff), _pick(pf, p_diff, False)
-    sd, sc = _pick(sf, s_diff), _pick(sf, s_diff, False)
-
-    def fig(pd_, sd_, lt):
-        return figures(_merge(p_def, p_mask, _unpick(p_diff, pd_, pc), pi),
-                       _merge(s_def, s_mask, _unpick(s_diff, sd_, sc), si), lt, has_lgc)
-
-    def one(tp_k, ts_k, lt_k):
-        return jax.jvp(fig, (pd, sd, last), (tp_k, ts_k, lt_k))
-
-    vals, jac = jax.jit(jax.vmap(one, in_axes=(0, 0, 0), out_axes=(None, 0)))(tp, ts, last_tan)
+    vals, jac = _figures_fn(p_def, p_mask, s_def, s_mask, p_diff, s_diff, has_lgc)(
+        pf, pi, sf, si, last, tp, ts, last_tan)
     vals, jac = np.array(vals), np.array(jac).T
     if reason != "touchdown":
         vals[:9] = np.nan
@@ -385,6 +378,29 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
     return Sensitivity(wrt=[w.name for w in wrt], figures=list(FIGURES), values=vals, jacobian=jac,
                        nominal=nominal, end_reason=end_reason(reason, summary_like),
                        end_time_s=float(np.asarray(tel["time_s"])[k]))
+
+
+#: the sensitivity's chunk length at most, in records
+CHUNK_RECORDS = 50
+
+
+@functools.lru_cache(maxsize=8)
+def _figures_fn(p_def, p_mask, s_def, s_mask, p_diff, s_diff, has_lgc: bool):
+    """jit(p floats, p ints, s floats, s ints, last record, K param tangents, K state tangents,
+    K record tangents) -> (figures, (K, figures) tangents): :func:`figures` pushed forward along
+    every direction (one compile per structure, not per call)."""
+
+    def one(pf, pi, sf, si, last, tp_k, ts_k, lt_k):
+        pd, pc = _pick(pf, p_diff), _pick(pf, p_diff, False)
+        sd, sc = _pick(sf, s_diff), _pick(sf, s_diff, False)
+
+        def fig(pd_, sd_, lt):
+            return figures(_merge(p_def, p_mask, _unpick(p_diff, pd_, pc), pi),
+                           _merge(s_def, s_mask, _unpick(s_diff, sd_, sc), si), lt, has_lgc)
+
+        return jax.jvp(fig, (pd, sd, last), (tp_k, ts_k, lt_k))
+
+    return jax.jit(jax.vmap(one, in_axes=(None, None, None, None, None, 0, 0, 0), out_axes=(None, 0)))
 
 
 #: the channels the end conditions read (``sim.run.run``), computed as ``sim.step.telemetry`` does
