@@ -21,9 +21,11 @@ times the loop's scatter D (D is four samples of it);
 * ``scatter``: the closed loop's own scatter D (below) is over tol · S · h: single runs cannot
   tell the slope over ±h from the loop's response to any change, and the other flags are not
   given. Four more runs move every variable by ±10⁻⁶ h and ±2·10⁻⁶ h at once, changes whose
-  linear effect is nil; D is their largest departure from the nominal figure. A loop with sampled noise and jet
-  limit cycles diverges from any change (the dispersed descent: 10⁻¹⁰ rad/s of initial body rate
-  moves the touchdown by 2.7 s and the propellant by 12 kg); there a Monte Carlo's fit
+  linear effect is nil; D is their largest departure from the nominal figure. The LGC decides its
+  phase switches on its 2-s cycle, so a change too small to matter otherwise can move a switch by
+  a cycle (`descent`: 10⁻¹⁰ rad/s of initial body rate moves the vertical-descent
+  switch by 2 s and the touchdown by 2.7 s, radar noise or not); there single runs step with
+  the cycle, and a Monte Carlo's fit
   (``benchmarks/lincov_vs_montecarlo.py``) is the check.
 
 A figure that moves by less than ``FLAT`` of its own size over ±h is not flagged. Nothing here
