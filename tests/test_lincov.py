@@ -216,6 +216,8 @@ def test_lemsim_sensitivity_check_flies_each_dispersion_at_one_sigma(toy, tmp_pa
         bad = runner.invoke(app, ["sensitivity", str(path), *args, "--out", str(tmp_path / "refused")])
         assert bad.exit_code == 2 and why in bad.output, (args, bad.output)
         assert not (tmp_path / "refused").exists()
+    text = runner.invoke(app, ["sensitivity", "--help"], env={"COLUMNS": "200"}).output
+    assert "scenario's [dispersions]" in text and "'scatter'" in text, text      # rich keeps the brackets
 
 
 # --- the moments and the refusals (no runs) ----------------------------------------------------

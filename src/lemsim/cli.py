@@ -456,7 +456,7 @@ def sensitivity(scenario: str = typer.Argument(..., help="Built-in scenario name
                                                              "exhaust_velocity_mps,imu.accel.bias_mps2[0]); "
                                                              "state.PATH for an initial-state leaf."),
                 dispersions: bool = typer.Option(False, "--dispersions",
-                                                 help="Instead of --wrt: the scenario's [dispersions] (normal, "
+                                                 help="Instead of --wrt: the scenario's \\[dispersions] (normal, "
                                                       "truncated normal, uniform), the Jacobian at their mean "
                                                       "point, and the linear covariance (lincov.json)."),
                 out: Path = typer.Option(Path("runs"), "--out", help="Outputs go to OUT/<scenario>/sensitivity/."),
@@ -464,8 +464,9 @@ def sensitivity(scenario: str = typer.Argument(..., help="Built-in scenario name
                                            help="Also fly each variable at x ± step and set the runs' slopes "
                                                 "beside the derivative (check.txt, check.json), flagging "
                                                 "'nonlinear' (one-sided slopes disagree: a kink or a curve), "
-                                                "'differs' (the derivative is not the runs' mean slope) and "
-                                                "'ends' (a run ended otherwise)."),
+                                                "'differs' (the derivative is not the runs' mean slope), "
+                                                "'ends' (a run ended otherwise) and 'scatter' (the loop's own "
+                                                "scatter, four runs at ~1e-6 of the steps, hides the slope)."),
                 step: str = typer.Option(None, "--step",
                                          help="With --check and --wrt: the step h in each variable's units, one "
                                               "for all or one per variable, comma-separated (with --dispersions "
