@@ -33,6 +33,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
+from count_thunks import FREE, _called, branches, parse_hlo  # noqa: E402
 
 TRANSCENDENTAL = {"sin", "cos", "tan", "exp", "exp2", "log", "log1p", "expm1", "atan2", "asin", "acos",
                   "atan", "sqrt", "rsqrt", "cbrt", "pow", "tanh", "logistic", "erf", "erf_inv", "sinh",
@@ -121,10 +122,10 @@ def count(jaxpr) -> Node:
 _SHAPE = re.compile(r"= \(?[a-z]+[0-9]*\[([0-9,]*)\]")
 HLO_TRANSCENDENTAL = {"sine", "cosine", "tan", "exponential", "log", "atan2", "sqrt", "rsqrt", "power", "tanh",
                       "cbrt", "exponential-minus-one", "log-plus-one", "erf", "logistic"}
-HLO_MOVEMENT = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "after-all", "broadcast",
-                "reshape", "slice", "dynamic-slice", "dynamic-update-slice", "concatenate", "gather", "scatter",
-                "transpose", "convert", "copy", "iota", "reverse", "pad", "bitcast-convert", "copy-start",
-                "copy-done", "rng-bit-generator", "custom-call", "partition-id", "replica-id"}
+HLO_MOVEMENT = FREE | {"broadcast", "reshape", "slice", "dynamic-slice", "dynamic-update-slice", "concatenate",
+                       "gather", "scatter", "transpose", "convert", "copy", "iota", "reverse", "pad",
+                       "bitcast-convert", "copy-start", "copy-done", "rng-bit-generator", "custom-call",
+                       "partition-id", "replica-id"}
 
 
 def _dims(line: str) -> list[int]:
@@ -137,8 +138,6 @@ def hlo_body_work(text: str, weight):
     loop's body in a compiled chunk's HLO text (``count_thunks.py --hlo``): what XLA runs after
     its common-subexpression elimination and fusion (a fusion's duplicated producers count as
     often as they run). A branch's own conditionals count at ``weight(source, sizes)``."""
-    from count_thunks import _called, branches, parse_hlo
-
     comps, source = parse_hlo(text)
     shapes = {name: _dims(line) for body in comps.values() for name, _, line in body}
 
@@ -174,14 +173,12 @@ def hlo_body_work(text: str, weight):
     loops = [(n, line) for body in comps.values() for n, op, line in body if op == "while"]
     _, wline = max(loops, key=lambda x: len(comps[_called(x[1], "body")[0]]))
     body = _called(wline, "body")[0]
-    f = t = 0
     conds = []
     for _, op, line in comps[body]:
         if op == "conditional":
             m = re.search(r"stack_frame_id=(\d+)", line)
             conds.append((source(int(m.group(1))) if m else "?", [work(b) for b in branches(line)]))
-    own = [x for x in comps[body] if x[1] != "conditional"]
-    comps["__own__"] = own
+    comps["__own__"] = [x for x in comps[body] if x[1] != "conditional"]   # the body without its branches
     f, t = work("__own__")
     return f, t, conds
 

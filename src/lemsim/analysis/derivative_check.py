@@ -4,8 +4,8 @@ The Jacobian of ``analysis.sensitivity`` is the derivative at the nominal point.
 covariance uses it over the dispersions' spread, where a closed loop may not be linear: a switch
 whose time has a kink at the nominal (the seed law's second exit from full throttle,
 docs/performance.md) or a figure that curves. The check flies the nominal run and two single
-runs per variable, at x ± h (h: the dispersion's σ with ``--dispersions``, else ``--step``), and sets beside each
-derivative J the slopes of the runs:
+runs per variable, at x ± h (h: the dispersion's σ with ``--dispersions``, else ``--step``),
+and sets beside each derivative J the slopes of the runs:
 
     right R = (f(x + h) − f(x)) / h,   left L = (f(x) − f(x − h)) / h,   central C = (R + L) / 2
 
@@ -13,10 +13,9 @@ and flags, per figure and variable, where the derivative does not describe the r
 
 * ``nonlinear``: |R − L| > tol · S, the one-sided slopes disagree (a kink or a strong curvature
   within ±h), S = max(|R|, |L|, |J|);
-* ``differs``: |J − C| > tol · S, the derivative is not the runs' mean slope;
-
-each only where the disagreement over ±h (|R − L| h, |J − C| h) is also over ``SCATTER_MARGIN``
-times the loop's scatter D (D is four samples of it);
+* ``differs``: |J − C| > tol · S, the derivative is not the runs' mean slope (both only where
+  the disagreement over ±h, |R − L| h or |J − C| h, is also over ``SCATTER_MARGIN`` times the
+  loop's scatter D, of which D is four samples);
 * ``ends``: a run at x ± h ended otherwise than the nominal (no touchdown), its figures missing;
 * ``scatter``: the closed loop's own scatter D (below) is over tol · S · h: single runs cannot
   tell the slope over ±h from the loop's response to any change, and the other flags are not
@@ -25,7 +24,7 @@ times the loop's scatter D (D is four samples of it);
   phase switches on its 2-s cycle, so a change too small to matter otherwise can move a switch by
   a cycle (`descent`: 10⁻¹⁰ rad/s of initial body rate moves the vertical-descent
   switch by 2 s and the touchdown by 2.7 s, radar noise or not); there single runs step with
-  the cycle, and a Monte Carlo's fit
+  the cycle, and a sweep of many runs (``benchmarks/sweep_slope.py``) or a Monte Carlo's fit
   (``benchmarks/lincov_vs_montecarlo.py``) is the check.
 
 A figure that moves by less than ``FLAT`` of its own size over ±h is not flagged. Nothing here
@@ -148,19 +147,9 @@ def classify(values, minus, plus, jacobian, steps, tolerance: float = TOLERANCE,
 
 def moved(built, wrt, delta: float):
     """(params, state) of ``built`` with variable ``wrt`` (a ``sensitivity.Wrt``) moved by ``delta``."""
-    from lemsim.pytree import replace_path
-    from lemsim.sim.events import get_path
+    from lemsim.analysis.sensitivity import with_variable
 
-    p, s = built.params, built.state
-    root = p if wrt.table == "params" else s
-    value = np.array(get_path(root, wrt.leaf), dtype=float)
-    if wrt.element is None:
-        value = value + delta
-    else:
-        value[wrt.element] += delta
-    if wrt.table == "params":
-        return replace_path(p, wrt.leaf, value), s
-    return p, replace_path(s, wrt.leaf, value)
+    return with_variable(built.params, built.state, wrt, lambda x: x + delta)
 
 
 def run_figures(built, p, s) -> tuple[np.ndarray, str]:
@@ -195,7 +184,7 @@ def check(built, result, steps, progress=None, tolerance: float = TOLERANCE) -> 
     for n, sign in enumerate(SCATTER_MOVES):    # every variable moved by ≈ 1e-6 h: the loop's own scatter
         p, s = built.params, built.state
         for k, w in enumerate(wrt):
-            p, s = moved(dataclasses.replace(built, params=p, state=s), w, sign * SCATTER_STEP * steps[k])
+            p, s = sens.with_variable(p, s, w, lambda x, d=sign * SCATTER_STEP * steps[k]: x + d)
         f, reason = run_figures(built, p, s)
         scatter = np.maximum(scatter, np.abs(f - values) if reason == reason0 else np.inf)
         if progress is not None:

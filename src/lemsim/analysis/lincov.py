@@ -190,21 +190,11 @@ def all_gaussian_like(plan: disp.Plan) -> bool:
 
 def at_mean(built, variables_: list[Variable]):
     """``built`` with every variable at its mean (the point the Jacobian is taken at)."""
-    from lemsim.pytree import replace_path
-    from lemsim.sim.events import get_path
+    from lemsim.analysis.sensitivity import with_variable
 
     p, s = built.params, built.state
     for v in variables_:
-        root = p if v.table == "params" else s
-        value = np.array(get_path(root, v.leaf), dtype=float)
-        if v.element is None:
-            value = np.asarray(v.mean)
-        else:
-            value[v.element] = v.mean
-        if v.table == "params":
-            p = replace_path(p, v.leaf, value)
-        else:
-            s = replace_path(s, v.leaf, value)
+        p, s = with_variable(p, s, v, lambda _, mean=v.mean: mean)
     return dataclasses.replace(built, params=p, state=s)
 
 

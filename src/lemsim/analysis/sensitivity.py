@@ -96,6 +96,22 @@ def parse_wrt(spec: str, params, state) -> list[Wrt]:
     return out
 
 
+def with_variable(p, s, var, new):
+    """``(p, s)`` with one variable (anything with ``table``, ``leaf`` and ``element``: a
+    :class:`Wrt`, a ``lincov.Variable``) set to ``new(old)``, old its value as float (the leaf, or
+    its element)."""
+    from lemsim.pytree import replace_path
+
+    value = np.array(_get(p if var.table == "params" else s, var.leaf), dtype=float)
+    if var.element is None:
+        value = np.asarray(new(value))
+    else:
+        value[var.element] = new(value[var.element])
+    if var.table == "params":
+        return replace_path(p, var.leaf, value), s
+    return p, replace_path(s, var.leaf, value)
+
+
 def _get(obj, path):
     from lemsim.sim.events import get_path
 
