@@ -134,6 +134,54 @@ def test_report_descent_figure_first_and_files_listed(builtin_runs):
     assert "descent.png" not in [f.name for f in builtin_runs["doi-lgc"].files]
 
 
+def test_figures_drawn_in_a_child_equal_those_drawn_here(builtin_runs, tmp_path, monkeypatch):
+    """The descent figure drawn in a forked child (report.in_child) is the same file, byte for
+    byte, in the same place of the list, as the one drawn in this process."""
+    from lemsim.analysis import report
+
+    r = builtin_runs["descent"]
+    forked = report.figures(r.telemetry, tmp_path / "forked", r.summary)
+    monkeypatch.setenv("LEMSIM_DRAW_PROCESSES", "1")
+    assert not report.parallel_drawing()
+    here = report.figures(r.telemetry, tmp_path / "here", r.summary)
+    assert [p.name for p in forked] == [p.name for p in here] and forked[0].name == "descent.png"
+    for a, b in zip(forked, here):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_a_figure_the_child_cannot_draw_is_drawn_here_and_its_error_raised_here(tmp_path):
+    from lemsim.analysis import report
+
+    if not report.parallel_drawing():
+        pytest.skip("no fork or one CPU: in_child draws at once")
+    parent = os.getpid()
+
+    def by_whom(path):
+        def draw():
+            path.write_text(str(os.getpid()))
+            return path
+        return draw
+
+    p = tmp_path / "a.txt"
+    wait = report.in_child(by_whom(p), p)
+    assert wait() == p and int(p.read_text()) != parent            # drawn by another process
+
+    def only_here():
+        if os.getpid() != parent:
+            raise RuntimeError("fails in the child")
+        return by_whom(tmp_path / "b.txt")()
+
+    q = tmp_path / "b.txt"
+    assert report.in_child(only_here, q)() == q and int(q.read_text()) == parent
+
+    def always_fails():
+        raise ValueError("no such channel")
+
+    wait = report.in_child(always_fails, tmp_path / "c.txt")
+    with pytest.raises(ValueError, match="no such channel"):
+        wait()
+
+
 def test_milestones_are_apollo11s_and_angles_unwrap():
     from lemsim.analysis.report import APOLLO11_MILESTONES, series
 

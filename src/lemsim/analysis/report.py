@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import html
+import os
+import warnings
 from pathlib import Path
+from typing import Callable
 
 import matplotlib
 
@@ -79,53 +82,113 @@ def figures(tel: dict, out_dir: Path, summary: dict | None = None) -> list[Path]
     """Write the standard figures; returns their paths, the most telling first (the descent
     figure on a powered descent)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    t = np.asarray(tel["time_s"])
-    paths = []
-    fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
-    for ax, (_, title, unit, panel) in zip(axes.flat, _PANELS):
-        for name, scale, label in panel:
-            if name in tel:
-                ax.plot(t, series(tel, name, scale), label=label)
-        ax.set_title(title)
-        ax.set_ylabel(unit)
-        ax.grid(True, alpha=0.3)
-        if len(panel) > 1:
-            ax.legend(fontsize=8)
-    for ax in axes[-1]:
-        ax.set_xlabel("time from epoch (s)")
-    fixed_layout(fig, left=0.075, right=0.985, bottom=0.065, top=0.96, wspace=0.2, hspace=0.18)
-    p = out_dir / "timeline.png"
-    fig.savefig(p, dpi=90)
-    plt.close(fig)
-    paths.append(p)
-
-    landed = _landed(tel)
-    fig, ax = plt.subplots(figsize=(8, 4))
-    lon = series(tel, "true.longitude_deg")
-    ax.plot(lon, tel["true.latitude_deg"], lw=1.0)
-    ax.plot(lon[:1], tel["true.latitude_deg"][:1], "go", label="start")
-    ax.plot(lon[-1:], tel["true.latitude_deg"][-1:], "rs", label="touchdown" if landed else "end")
-    ax.set_xlabel("selenographic longitude (deg E)")
-    ax.set_ylabel("latitude (deg)")
-    ax.set_title("Ground track")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    fixed_layout(fig, left=0.11, right=0.98, bottom=0.15, top=0.905)
-    p = out_dir / "ground_track.png"
-    fig.savefig(p, dpi=90)
-    plt.close(fig)
-    paths.append(p)
+    descent = None
     if pdi_time(tel) is not None and "lgc.altitude_m" in tel and _is_descent(tel, summary):
         lat_s = tel.get("lgc.site_latitude_deg")
         lon_s = tel.get("lgc.site_longitude_deg")
-        paths.insert(0, descent_figure(tel, out_dir, None if lat_s is None else float(np.asarray(lat_s)[-1]),
-                                       None if lon_s is None else float(np.asarray(lon_s)[-1])))
-    if "lgc.ascent_phase" in tel and np.any(np.asarray(tel["lgc.ascent_phase"]) > 0.5):
-        paths.insert(0, ascent_figure(tel, out_dir, summary))
-    if "rdv.stage" in tel and np.any(np.asarray(tel["rdv.stage"]) > 0.5):
-        paths.insert(0, rendezvous_figure(tel, out_dir, summary))
-    paths += window_view_figures(tel, out_dir)
+        site = (None if lat_s is None else float(np.asarray(lat_s)[-1]),
+                None if lon_s is None else float(np.asarray(lon_s)[-1]))
+        # the largest figure (8 axes) is drawn beside the others where the machine allows
+        descent = in_child(lambda: descent_figure(tel, out_dir, *site), out_dir / "descent.png")
+    try:
+        t = np.asarray(tel["time_s"])
+        paths = []
+        fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
+        for ax, (_, title, unit, panel) in zip(axes.flat, _PANELS):
+            for name, scale, label in panel:
+                if name in tel:
+                    ax.plot(t, series(tel, name, scale), label=label)
+            ax.set_title(title)
+            ax.set_ylabel(unit)
+            ax.grid(True, alpha=0.3)
+            if len(panel) > 1:
+                ax.legend(fontsize=8)
+        for ax in axes[-1]:
+            ax.set_xlabel("time from epoch (s)")
+        fixed_layout(fig, left=0.075, right=0.985, bottom=0.065, top=0.96, wspace=0.2, hspace=0.18)
+        p = out_dir / "timeline.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        paths.append(p)
+
+        landed = _landed(tel)
+        fig, ax = plt.subplots(figsize=(8, 4))
+        lon = series(tel, "true.longitude_deg")
+        ax.plot(lon, tel["true.latitude_deg"], lw=1.0)
+        ax.plot(lon[:1], tel["true.latitude_deg"][:1], "go", label="start")
+        ax.plot(lon[-1:], tel["true.latitude_deg"][-1:], "rs", label="touchdown" if landed else "end")
+        ax.set_xlabel("selenographic longitude (deg E)")
+        ax.set_ylabel("latitude (deg)")
+        ax.set_title("Ground track")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+        fixed_layout(fig, left=0.11, right=0.98, bottom=0.15, top=0.905)
+        p = out_dir / "ground_track.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        paths.append(p)
+        if "lgc.ascent_phase" in tel and np.any(np.asarray(tel["lgc.ascent_phase"]) > 0.5):
+            paths.insert(0, ascent_figure(tel, out_dir, summary))
+        if "rdv.stage" in tel and np.any(np.asarray(tel["rdv.stage"]) > 0.5):
+            paths.insert(0, rendezvous_figure(tel, out_dir, summary))
+        paths += window_view_figures(tel, out_dir)
+    finally:
+        first = descent() if descent is not None else None
+    if first is not None:
+        paths.insert(0, first)
     return paths
+
+
+def parallel_drawing() -> bool:
+    """Whether :func:`in_child` draws in a forked process: a POSIX fork and at least two usable
+    CPUs, unless ``LEMSIM_DRAW_PROCESSES=1``."""
+    if not hasattr(os, "fork") or os.environ.get("LEMSIM_DRAW_PROCESSES", "") == "1":
+        return False
+    try:
+        return len(os.sched_getaffinity(0)) >= 2
+    except AttributeError:
+        return (os.cpu_count() or 1) >= 2
+
+
+def in_child(draw: Callable[[], Path], path: Path) -> Callable[[], Path]:
+    """Start ``draw()``, which writes the figure ``path`` and returns it, in a forked child
+    process, so that it is drawn while this process draws the others (each figure is matplotlib
+    work on one core; docs/performance.md, "Start-up of a warm run"). Returns a function that
+    waits for the child and returns ``path``. The child only draws and writes ``path`` (no JAX,
+    no output streams) and leaves by ``os._exit``; where it fails, or no fork is possible,
+    ``draw()`` runs here, so an error is raised in this process as it would be without the
+    child. Without :func:`parallel_drawing` it is ``draw()`` at once."""
+    if not parallel_drawing():
+        done = draw()
+        return lambda: done
+    with warnings.catch_warnings():
+        # JAX's warning (and Python 3.12's) that a fork of a threaded process may deadlock: the
+        # child runs no JAX and takes no lock another thread may hold (matplotlib and numpy only)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            pid = os.fork()
+        except OSError:
+            pid = -1
+    if pid < 0:
+        done = draw()
+        return lambda: done
+    if pid == 0:                                            # the child
+        code = 1
+        try:
+            code = 0 if draw() == path else 1
+        except BaseException:  # noqa: BLE001 - the parent draws it again and raises there
+            code = 1
+        finally:
+            os._exit(code)
+
+    def wait() -> Path:
+        _, status = os.waitpid(pid, 0)
+        if os.waitstatus_to_exitcode(status) == 0 and path.is_file():
+            return path
+        return draw()
+
+    return wait
 
 
 def rendezvous_figure(tel: dict, out_dir: Path, summary: dict | None = None) -> Path:
