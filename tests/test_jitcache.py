@@ -6,6 +6,8 @@ Each test compiles small functions only (a few ms each); the checks are against 
 
 from __future__ import annotations
 
+import threading
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -91,6 +93,34 @@ def test_under_a_transformation_it_is_plain_jit(folder):
     for a, m in zip(angles, batched):
         np.testing.assert_array_equal(np.asarray(m), np.asarray(jax.jit(frames.body_dcm)(a[0], a[1], a[2])))
     assert not list(folder.glob("*.jitcache"))              # nothing compiled outside the trace
+
+
+def test_start_compiles_in_a_thread_and_the_call_uses_that_executable(folder):
+    def _g(x):                                   # new to this process: nothing of it in any cache
+        return jnp.cos(x) * 3.0 + jnp.sum(x)
+
+    compiled_in: list[str] = []
+
+    def on_compile(event, d, **kw):
+        if event.endswith("backend_compile_duration") and "_g" in kw.get("fun_name", ""):
+            compiled_in.append(threading.current_thread().name)
+
+    monitoring.register_event_duration_secs_listener(on_compile)
+    x = jnp.linspace(0.0, 1.0, 5)
+    fn = jitcache.CachedFunction(_g, name="test._g")
+    wait = fn.start(x)
+    wait()
+    assert fn.misses == 1 and compiled_in and compiled_in[0].startswith("lemsim-compile")
+    got = fn(x)
+    assert fn.misses == 1 and fn.hits == 0 and len(compiled_in) == 1      # no second compile
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(jax.jit(_g)(x)))
+
+    def _bad(x):
+        raise ValueError("no such channel")
+
+    wait = jitcache.CachedFunction(_bad, name="test._bad").start(x)
+    with pytest.raises(ValueError, match="no such channel"):
+        wait()
 
 
 def test_off_writes_nothing(tmp_path, monkeypatch):

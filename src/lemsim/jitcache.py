@@ -338,6 +338,30 @@ class CachedFunction:
         self._memory[(tree, types)] = found
         return found
 
+    def start(self, *args, **kwargs) -> Callable[[], None]:
+        """Begin :meth:`compiled` for these arguments in a background thread; returns a function
+        that waits for it (and raises what it raised). A cold process traces, lowers and
+        compiles a run's chunk (XLA's compile releases the GIL) while the main thread makes the
+        t = 0 record and compiles that; a warm one loads it. Call the waiter before calling the
+        function with these arguments, or both would compile. With the disk cache off, calls
+        are plain ``jax.jit`` (``__call__``), whose cache this would not fill: a no-op then."""
+        if cache_dir() is None:
+            return lambda: None
+        fut: concurrent.futures.Future = concurrent.futures.Future()
+
+        def work():
+            if not fut.set_running_or_notify_cancel():
+                return
+            try:
+                self.compiled(*args, **kwargs)
+                fut.set_result(None)
+            except BaseException as exc:  # noqa: BLE001 - raised by the waiter in the caller's thread
+                fut.set_exception(exc)
+
+        # a daemon: a process refused before it needs the executable does not wait for it
+        threading.Thread(target=work, daemon=True, name=f"lemsim-compile {self.name}").start()
+        return fut.result
+
     def __call__(self, *args, **kwargs):
         leaves, tree = jax.tree_util.tree_flatten((args, kwargs))
         if any(isinstance(x, jax.core.Tracer) for x in leaves):

@@ -147,6 +147,11 @@ class _Chunk:
     def lower(self, *args):
         return _Bound(self._fn.lower(*args, self.frames), self.frames)
 
+    def start(self, *args) -> Callable[[], None]:
+        """Compile (or load) the chunk for these arguments in a background thread; returns the
+        waiter (``jitcache.CachedFunction.start``)."""
+        return self._fn.start(*args, self.frames)
+
 
 class _Bound:
     """A lowered or compiled chunk with its frames per record bound: ``compile()`` and calls take
@@ -313,6 +318,8 @@ def run(p: SimParams, s: SimState, cfg: RunConfig, *, sink: Callable[[dict], Non
             err.telemetry = {k: np.concatenate([c[k] for c in kept]) for k in kept[0]}
         return err
 
+    # the chunk compiles (cold) or loads beside the t = 0 record's own compile or load
+    chunk_ready = fn.start(p, s, u)
     if first_record is None:
         first_record = initial_telemetry(p, s)
     first = {k: np.atleast_1d(np.asarray(v)) for k, v in first_record.items()}
@@ -326,6 +333,7 @@ def run(p: SimParams, s: SimState, cfg: RunConfig, *, sink: Callable[[dict], Non
     snaps = sorted({int(round(t / record_dt)) for t in snapshot_at})
     if on_snapshot is not None and done_records in snaps:
         on_snapshot(s, {k: v[0] for k, v in first.items()}, done_records, done_records * record_dt)
+    chunk_ready()
     fn1 = None
     reason = "end time"
     was_landed = bool(first["true.landed"][0] > 0.5)
