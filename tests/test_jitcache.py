@@ -6,6 +6,9 @@ Each test compiles small functions only (a few ms each); the checks are against 
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import threading
 
 import jax
@@ -172,3 +175,35 @@ def test_prefetch_loads_the_last_runs_executables_in_a_thread_and_a_stale_list_o
     for a, b in zip(expected, got):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert jitcache._used == [name]
+
+
+_FASTBIN_PROBE = r"""
+import ctypes, os, sys
+import lemsim
+class MallInfo2(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd",
+                                               "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")]
+libc = ctypes.CDLL(None)
+libc.malloc.restype = ctypes.c_void_p
+libc.free.argtypes = [ctypes.c_void_p]
+libc.mallinfo2.restype = MallInfo2
+blocks = [libc.malloc(40) for _ in range(200)]       # beyond the 7 a size the thread cache keeps
+for b in blocks:
+    libc.free(b)
+print(lemsim.MALLOC_WITHOUT_FASTBINS, libc.mallinfo2().fsmblks)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_importing_lemsim_turns_glibcs_fastbins_off_unless_told_not_to():
+    """Small freed blocks then go to the ordinary bins: none is held in a fastbin (mallinfo2's
+    fsmblks), where with LEMSIM_MALLOC=default they are."""
+    def probe(env):
+        out = subprocess.run([sys.executable, "-c", _FASTBIN_PROBE], env=env, capture_output=True,
+                             text=True, check=True).stdout.split()
+        return out[0], int(out[1])
+
+    base = {k: v for k, v in os.environ.items() if k != "LEMSIM_MALLOC"}
+    assert probe(base) == ("True", 0)
+    flag, held = probe({**base, "LEMSIM_MALLOC": "default"})
+    assert flag == "False" and held >= 100 * 40

@@ -47,6 +47,29 @@ def _jaxlib_version() -> tuple:
 if _jaxlib_version() == (0, 10) and "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
 
+
+
+def _malloc_without_fastbins() -> bool:
+    """glibc's malloc without its fastbins (``mallopt(M_MXFAST, 0)``), unless
+    ``LEMSIM_MALLOC=default``. XLA builds and frees millions of small objects when it compiles a
+    chunk and when it deserialises one from the cache; with fastbins, glibc spends a fifth of a
+    chunk's load consolidating and unlinking them (``perf``: ``malloc_consolidate``,
+    ``unlink_chunk``). Without: a warm ``lemsim run descent`` 4.77 → 4.49 s (median of five
+    alternated pairs; docs/performance.md). Numbers are unchanged: it only moves memory. A no-op
+    off glibc."""
+    if os.environ.get("LEMSIM_MALLOC", "") == "default" or platform.system() != "Linux":
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        return bool(libc.mallopt(1, 0))          # M_MXFAST = 1 (malloc.h); 1 = done
+    except (OSError, AttributeError):            # musl or another libc: leave it
+        return False
+
+
+MALLOC_WITHOUT_FASTBINS = _malloc_without_fastbins()
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
