@@ -322,6 +322,35 @@ def test_a_non_finite_initial_record_is_caught_at_t0(tmp_path):
     assert s["end_reason"] == "non-finite" and s["records"] == 1 and s["dps_propellant_left_kg"] is None
 
 
+_NAN0_COLD = """
+import dataclasses, sys
+import numpy as np, jax.numpy as jnp
+from lemsim.api import run_scenario
+from lemsim.pytree import replace
+from lemsim.sim.run import NonFiniteError
+def nan_mass(b):
+    lem = replace(b.state.lem, dps_propellant_kg=jnp.asarray(np.nan))
+    return dataclasses.replace(b, state=replace(b.state, lem=lem))
+try:
+    run_scenario(sys.argv[1], out_dir=sys.argv[2], overrides=nan_mass, write_report=False)
+except NonFiniteError as exc:
+    sys.exit(3 if exc.frame == 0 else 4)
+"""
+
+
+def test_a_run_ended_at_t0_waits_for_its_chunks_compile_and_exits_cleanly(tmp_path):
+    """With the disk cache on, the chunk compiles in a thread beside the t = 0 record
+    (jitcache.CachedFunction.start); a run that ends at t = 0 must still wait for it: a process
+    that exits while XLA compiles in another thread aborts (SIGABRT) instead of exiting."""
+    f = tmp_path / "nan0.toml"
+    f.write_text(COAST.format(duration=10.0, base=20.0))
+    env = {**os.environ, "LEMSIM_JIT_CACHE": str(tmp_path / "jit"), "LEMSIM_JAX_CACHE": str(tmp_path / "jax")}
+    done = subprocess.run([sys.executable, "-c", _NAN0_COLD, str(f), str(tmp_path / "runs")], env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 3, (done.returncode, done.stderr[-2000:])
+    assert "terminate called" not in done.stderr
+
+
 def test_an_alignment_procedure_stops_on_request():
     """The stop flag ends an alignment before its first window: nothing is simulated after t = 0."""
     from lemsim.sim.procedures import run_alignment

@@ -343,7 +343,8 @@ class CachedFunction:
         that waits for it (and raises what it raised). A cold process traces, lowers and
         compiles a run's chunk (XLA's compile releases the GIL) while the main thread makes the
         t = 0 record and compiles that; a warm one loads it. Call the waiter before calling the
-        function with these arguments, or both would compile. With the disk cache off, calls
+        function with these arguments, or both would compile, and before the process ends, even
+        on an error: a process that exits while XLA compiles in another thread aborts. With the disk cache off, calls
         are plain ``jax.jit`` (``__call__``), whose cache this would not fill: a no-op then."""
         if cache_dir() is None:
             return lambda: None
