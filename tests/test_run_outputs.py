@@ -340,8 +340,8 @@ except NonFiniteError as exc:
 
 def test_a_run_ended_at_t0_waits_for_its_chunks_compile_and_exits_cleanly(tmp_path):
     """With the disk cache on, the chunk compiles in a thread beside the t = 0 record
-    (jitcache.CachedFunction.start); a run that ends at t = 0 must still wait for it: a process
-    that exits while XLA compiles in another thread aborts (SIGABRT) instead of exiting."""
+    (jitcache.CachedFunction.start); when the run ends at t = 0 the process must still wait for
+    it at exit: one that exits while XLA compiles in another thread aborts (SIGABRT)."""
     f = tmp_path / "nan0.toml"
     f.write_text(COAST.format(duration=10.0, base=20.0))
     env = {**os.environ, "LEMSIM_JIT_CACHE": str(tmp_path / "jit"), "LEMSIM_JAX_CACHE": str(tmp_path / "jax")}

@@ -48,13 +48,12 @@ if _jaxlib_version() == (0, 10) and "xla_cpu_use_fusion_emitters" not in os.envi
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
 
 
-
 def _malloc_without_fastbins() -> bool:
     """glibc's malloc without its fastbins (``mallopt(M_MXFAST, 0)``), unless
     ``LEMSIM_MALLOC=default``. XLA builds and frees millions of small objects when it compiles a
     chunk and when it deserialises one from the cache; with fastbins, glibc spends a fifth of a
     chunk's load consolidating and unlinking them (``perf``: ``malloc_consolidate``,
-    ``unlink_chunk``). Without: a warm ``lemsim run descent`` 4.77 → 4.49 s (median of five
+    ``unlink_chunk``). Without: a warm ``lemsim run descent`` 4.67 → 4.44 s (median of five
     alternated pairs; docs/performance.md). Numbers are unchanged: it only moves memory. A no-op
     off glibc."""
     if os.environ.get("LEMSIM_MALLOC", "") == "default" or platform.system() != "Linux":

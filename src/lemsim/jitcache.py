@@ -343,8 +343,7 @@ class CachedFunction:
         that waits for it (and raises what it raised). A cold process traces, lowers and
         compiles a run's chunk (XLA's compile releases the GIL) while the main thread makes the
         t = 0 record and compiles that; a warm one loads it. Call the waiter before calling the
-        function with these arguments, or both would compile, and before the process ends, even
-        on an error: a process that exits while XLA compiles in another thread aborts. With the disk cache off, calls
+        function with these arguments, or both would compile. With the disk cache off, calls
         are plain ``jax.jit`` (``__call__``), whose cache this would not fill: a no-op then."""
         if cache_dir() is None:
             return lambda: None
@@ -359,8 +358,10 @@ class CachedFunction:
             except BaseException as exc:  # noqa: BLE001 - raised by the waiter in the caller's thread
                 fut.set_exception(exc)
 
-        # a daemon: a process refused before it needs the executable does not wait for it
-        threading.Thread(target=work, daemon=True, name=f"lemsim-compile {self.name}").start()
+        # not a daemon: the interpreter waits for it at exit, since a process that exits while
+        # XLA compiles in another thread aborts (SIGABRT, "exception not rethrown"), e.g. a run
+        # that ends at its t = 0 record
+        threading.Thread(target=work, daemon=False, name=f"lemsim-compile {self.name}").start()
         return fut.result
 
     def __call__(self, *args, **kwargs):

@@ -318,30 +318,21 @@ def run(p: SimParams, s: SimState, cfg: RunConfig, *, sink: Callable[[dict], Non
             err.telemetry = {k: np.concatenate([c[k] for c in kept]) for k in kept[0]}
         return err
 
-    # the chunk compiles (cold) or loads beside the t = 0 record's own compile or load; the
-    # thread is always waited for, even when the run ends here: a process that exits while XLA
-    # compiles in another thread aborts (SIGABRT, "exception not rethrown") instead of exiting
+    # the chunk compiles (cold) or loads beside the t = 0 record's own compile or load
     chunk_ready = fn.start(p, s, u)
-    try:
-        if first_record is None:
-            first_record = initial_telemetry(p, s)
-        first = {k: np.atleast_1d(np.asarray(v)) for k, v in first_record.items()}
-        emit(first)
-        bad0 = _bad_channels(first, 0)
-        if bad0:
-            raise failed(NonFiniteError(int(s.frame), float(first["time_s"][0]), bad0, state=s))
-        record_dt = cfg.frames_per_record * float(p.dt_s)
-        end_record = int(round(cfg.duration_s / record_dt))
-        done_records = int(s.frame) // cfg.frames_per_record      # 0, or a resumed snapshot's record
-        snaps = sorted({int(round(t / record_dt)) for t in snapshot_at})
-        if on_snapshot is not None and done_records in snaps:
-            on_snapshot(s, {k: v[0] for k, v in first.items()}, done_records, done_records * record_dt)
-    except BaseException:
-        try:
-            chunk_ready()
-        except Exception:  # noqa: BLE001 - the run's own error is the one to raise
-            pass
-        raise
+    if first_record is None:
+        first_record = initial_telemetry(p, s)
+    first = {k: np.atleast_1d(np.asarray(v)) for k, v in first_record.items()}
+    emit(first)
+    bad0 = _bad_channels(first, 0)
+    if bad0:
+        raise failed(NonFiniteError(int(s.frame), float(first["time_s"][0]), bad0, state=s))
+    record_dt = cfg.frames_per_record * float(p.dt_s)
+    end_record = int(round(cfg.duration_s / record_dt))
+    done_records = int(s.frame) // cfg.frames_per_record      # 0, or a resumed snapshot's record
+    snaps = sorted({int(round(t / record_dt)) for t in snapshot_at})
+    if on_snapshot is not None and done_records in snaps:
+        on_snapshot(s, {k: v[0] for k, v in first.items()}, done_records, done_records * record_dt)
     chunk_ready()
     fn1 = None
     reason = "end time"
