@@ -79,7 +79,8 @@ def parse_hlo(text: str):
             loc, parent = frames[frame_id]
             f, fn, ln = locs[loc]
             path = files[f]
-            if "/lemsim/" in path and not path.endswith("sim/run.py"):
+            if ("/lemsim/" in path and not path.endswith("sim/run.py")
+                    and not (path.endswith("/numerics.py") and funcs[fn] == "cond")):
                 return f"{path.split('/lemsim/')[1]}:{ln} {funcs[fn]}"
             if parent == frame_id:
                 break
@@ -125,11 +126,13 @@ def thunks(comps, name: str) -> int:
     return n
 
 
-def frame_table(text: str, frames: int | None = None):
+def frame_table(text: str, frames: int | None = None, between: bool = False):
     """(opcode counts of the frame loop's body, [(source, thunks per branch)] of its conditionals,
     calls and loops). The frame loop is the while loop of ``frames`` trips or, where the count is
-    an argument (``sim.run._record_chunk``'s ``fori_loop``) and so unknown, the while loop with
-    the largest body: the one around ``sim.step.step``."""
+    an argument (``sim.run._record_chunk``'s loop) and so unknown, the while loop with the largest
+    body: with an LGC, ``sim.step.advance``'s segment loop, whose body is one frame the counter
+    decides (an LGC sampling frame where it is on one) and the loop over the frames between two
+    samples. ``between``: the body of that inner loop instead (39 frames of 40)."""
     comps, source = parse_hlo(text)
     loops = [(name, line) for body in comps.values() for name, op, line in body if op == "while"]
     fixed = [x for x in loops if frames is not None and trip_count(x[1]) == frames]
@@ -140,6 +143,11 @@ def frame_table(text: str, frames: int | None = None):
     else:
         raise SystemExit("no while loop in the compiled chunk")
     body = _called(line, "body")[0]
+    if between:
+        inner = [ln for _, op, ln in comps[body] if op == "while"]
+        if not inner:
+            return None
+        body = _called(max(inner, key=lambda ln: len(comps[_called(ln, "body")[0]])), "body")[0]
     ops = collections.Counter(op for _, op, _ in comps[body] if op not in FREE)
     conds = []
     for _, op, ln in comps[body]:
@@ -173,7 +181,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.from_hlo:
         with open(args.from_hlo) as f:
-            print_table(*frame_table(f.read(), args.frames))
+            print_tables(f.read(), args.frames)
         return
 
     import time
@@ -221,7 +229,19 @@ def main() -> None:
         what += f", {args.event_rows} + 2 event rows"
     print(f"thunks of one frame — scenario {args.scenario}, {what}, chunk_function({args.frames}, 1), "
           f"jax {jax.__version__} (lower + compile {tc:.1f} s)")
-    print_table(*frame_table(text, args.frames))
+    print_tables(text, args.frames)
+
+
+def print_tables(text: str, frames: int) -> None:
+    """The frame loop's table and, with an LGC, that of the frames between its samples."""
+    inner = frame_table(text, frames, between=True)
+    if inner is not None:
+        print("\none frame the counter decides (every LGC sampling frame, and each record's first), "
+              "with the loop over the frames that follow it:")
+    print_table(*frame_table(text, frames))
+    if inner is not None:
+        print("\na frame between two LGC samples (39 frames of 40):")
+        print_table(*inner)
 
 
 def _jvp_compiled(built, k: int, frames: int):

@@ -173,3 +173,36 @@ def test_a_frame_keeps_every_state_leaf_type(name):
             changed.append(f"{jax.tree_util.keystr(kp)}: {ta} -> {b}")
     assert not changed, changed
 
+
+
+def test_frames_run_in_lgc_segments_equal_the_frames_stepped_one_by_one():
+    """``step.advance`` runs the frames from one LGC sampling frame to the next as one segment
+    (the sampling stage once, then the rest of each frame); stepping ``step`` frame by frame (the
+    sampling stage's branch tried in every frame) must give the same state, bit for bit — here
+    from a start between two samples to an end between two others, across three sampling frames,
+    with event rows acting (a crew click, counted and cleared at a sample; a conditional row)."""
+    from lemsim.sim.step import advance, step
+    from lemsim.sim.state import time_s
+
+    data = scenario.load("descent").model_dump()
+    built0 = scenario.build(scenario.parse(data))
+    t0 = float(time_s(built0.params, built0.state))
+    data["events"] = [{"at_s": t0 + 1.3, "crew": {"rod_clicks": 2.0}},
+                      {"when": "lgc.altitude_m < 1e9", "repeat": "while", "crew": {"ttca_x": 0.0}}]
+    built = scenario.build(scenario.parse(data))
+    p, s0, u = built.params, built.state, Inputs.none()
+    period = int(round(2.0 / float(p.dt_s)))
+    assert int(s0.frame) % period == 0
+    n1, n2 = 7, 3 * period - 4                 # 7 frames, then across three samples to mid-cycle
+    one_by_one = jax.jit(lambda p, s, n: jax.lax.fori_loop(0, n, lambda _, x: step(p, x, u), s))
+    segments = jax.jit(lambda p, s, n: advance(p, s, u, n))
+    ref = one_by_one(p, s0, n1 + n2)
+    got = segments(p, segments(p, s0, n1), n2)
+    assert int(got.frame) == int(s0.frame) + n1 + n2
+    bad = [jax.tree_util.keystr(k) for (k, a), b in zip(jax.tree_util.tree_flatten_with_path(ref)[0],
+                                                         jax.tree_util.tree_leaves(got))
+           if not np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)]
+    assert not bad, bad
+    # the rows acted (the timed one once, the conditional one in every frame), the LGC cycled
+    np.testing.assert_array_equal(np.asarray(ref.switches.fired), [1.0, n1 + n2])
+    assert not np.array_equal(np.asarray(ref.lgc.nav.position_m), np.asarray(s0.lgc.nav.position_m))

@@ -639,15 +639,30 @@ def lgc_frame(p: LgcParams, ls: LgcState, inp: LgcInputs, frame, dt, refsmmat) -
     ``frame % round(2 s/dt) == 0``, the DAP when ``frame % round(0.1 s/dt) == 0``; otherwise the
     held commands and no new jet requests. It reads only ``inp`` (its hardware), its memory
     ``ls``, its pad loads ``p`` and its REFSMMAT. ``lax.cond`` keeps the idle frames cheap under
-    jit; under vmap it becomes a select and stays correct."""
-    lgc_period = lgc_period_frames(dt, frame.dtype)
-    dap_period = jnp.maximum(jnp.round(p.dap.cycle_s / dt), 1.0).astype(frame.dtype)
-    dt_cycle = lgc_period.astype(jnp.float64) * dt
-    on = p.enabled > 0.5
-    do_lgc = on & (frame % lgc_period == 0)
-    do_dap = on & (frame % dap_period == 0)
+    jit; under vmap it becomes a select and stays correct. :func:`lgc_cycle_stage`, then
+    :func:`lgc_after_cycle` (``sim.step`` runs the two apart: the first in the sampling frames only)."""
+    do_lgc = (p.enabled > 0.5) & (frame % lgc_period_frames(dt, frame.dtype) == 0)
     antenna_cmd = lr_antenna_command(ls)          # where the radar was told to be for this reading
-    ls = jax.lax.cond(do_lgc, lambda x: _lgc_cycle(p, x, inp, refsmmat, frame, dt_cycle), lambda x: x, ls)
+    ls = lgc_cycle_stage(p, ls, inp, frame, dt, refsmmat, do_lgc)
+    return lgc_after_cycle(p, ls, inp, frame, dt, refsmmat, do_lgc, antenna_cmd)
+
+
+def lgc_cycle_stage(p: LgcParams, ls: LgcState, inp: LgcInputs, frame, dt, refsmmat, do_lgc) -> LgcState:
+    """The 2-s cycle (navigation, radar and mixing, guidance, displays) where ``do_lgc``."""
+    dt_cycle = lgc_period_frames(dt, frame.dtype).astype(jnp.float64) * dt
+    return jax.lax.cond(do_lgc, lambda x: _lgc_cycle(p, x, inp, refsmmat, frame, dt_cycle), lambda x: x, ls)
+
+
+def lgc_after_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, frame, dt, refsmmat, did_cycle,
+                    antenna_cmd) -> LgcState:
+    """The rest of the LGC's frame after its cycle stage: the DOI and ascent programs' per-frame
+    work, the alarms, the DAP when ``frame % round(0.1 s/dt) == 0``. ``did_cycle``: the 2-s cycle
+    ran in this frame; ``antenna_cmd``: the landing-radar antenna position commanded before it."""
+    dap_period = jnp.maximum(jnp.round(p.dap.cycle_s / dt), 1.0).astype(frame.dtype)
+    dt_cycle = lgc_period_frames(dt, frame.dtype).astype(jnp.float64) * dt
+    on = p.enabled > 0.5
+    do_lgc = did_cycle
+    do_dap = on & (frame % dap_period == 0)
     do_doi = on & (p.program > 0.5) & (p.program < 1.5)
     ls = jax.lax.cond(do_doi, lambda x: _doi_frame(p, x, inp, refsmmat, do_lgc, dt), lambda x: x, ls)
     do_asc = on & (ls.ascent.phase > 0.5)

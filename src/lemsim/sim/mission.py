@@ -151,17 +151,18 @@ def _skip(p, s, t0, dt_skip):
     return replace(s, lem=lem, refsmmat=refsmmat, imu=imu, imu_out=imu_out, lgc=ls, mission=ms)
 
 
-def time_skip(p, s, t_s):
+def time_skip(p, s, t_s, allowed=True):
     """The time skip's frame (SKIP-1 … SKIP-5) when it is due, else ``s`` unchanged: once, with
     the LEM landed, the LGC in program 2 before ignition with its lift-off planned, and a skip of
-    at least ``min_skip_s``. ``t_s`` the clock at the start of the frame."""
+    at least ``min_skip_s``. ``t_s`` the clock at the start of the frame; ``allowed`` false where
+    the frame's skip was already taken (``sim.step``'s sampling stage)."""
     mp = p.mission
     ls = s.lgc
     cycle = lgc_computer.lgc_period_frames(p.dt_s, s.frame.dtype).astype(jnp.float64) * p.dt_s
     t_lo = ls.ascent.planned_liftoff_s
     dt_skip = skip_length_s(mp.lead_s, cycle, jnp.where(jnp.isfinite(t_lo), t_lo, t_s), t_s)
     due = ((mp.skip_enabled > 0.5) & (s.mission.skipped < 0.5) & (s.landed > 0.5) & (ls.program == PROGRAM_ASCENT)
-           & (ls.ascent.phase < 0.5) & jnp.isfinite(t_lo) & (dt_skip >= mp.min_skip_s))
+           & (ls.ascent.phase < 0.5) & jnp.isfinite(t_lo) & (dt_skip >= mp.min_skip_s) & allowed)
     return jax.lax.cond(due, lambda x: _skip(p, x, t_s, dt_skip), lambda x: x, s)
 
 

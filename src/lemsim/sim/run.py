@@ -29,7 +29,7 @@ from lemsim import jitcache
 from lemsim.members import members_axis
 from lemsim.pytree import dotted
 from lemsim.sim.state import Inputs, SimParams, SimState
-from lemsim.sim.step import step, telemetry
+from lemsim.sim.step import advance, step, telemetry
 from lemsim.sim.telemetry import channel_map
 
 
@@ -121,7 +121,7 @@ def _record_chunk(records_per_chunk: int) -> Callable:
     many) share one compiled chunk per record count."""
 
     def one_record(p, s, u, frames):
-        s = jax.lax.fori_loop(0, frames, lambda _, st: step(p, st, u), s)
+        s = advance(p, s, u, frames)
         return s, telemetry(p, s)
 
     def chunk(p, s, u, frames):

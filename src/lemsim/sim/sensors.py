@@ -58,14 +58,31 @@ def rendezvous_radar_stage(rr_p: RrParams, ss: SensorState, sample, key, frame, 
     (``sample``) it takes one reading (RR-5, RR-6) from the true LEM and CSM states, else the
     last one is held. Driving the antenna only at the 2-s samples would lose the CSM in any turn
     faster than half the beam width per sample (0.9°/s): the rendezvous turns at 3°/s.
-    Returns (SensorState, RrLgcReading for the LGC)."""
+    Returns (SensorState, RrLgcReading for the LGC): :func:`rendezvous_radar_drive`, then
+    :func:`rendezvous_radar_read`."""
+    ss = rendezvous_radar_drive(rr_p, ss, lem_r, lem_v, body_from_m, csm_r, csm_v, shaft_cmd_rad, trunnion_cmd_rad,
+                                dt_frame)
+    ss = rendezvous_radar_read(rr_p, ss, sample, key, frame, lem_r, lem_v, body_from_m, csm_r, csm_v)
+    return ss, rr_lgc_reading(ss.rr, sample)
+
+
+def rendezvous_radar_drive(rr_p: RrParams, ss: SensorState, lem_r, lem_v, body_from_m, csm_r, csm_v,
+                           shaft_cmd_rad, trunnion_cmd_rad, dt_frame) -> SensorState:
+    """The antenna drive's frame (RR-3, RR-4) toward the LGC's designate, auto-track on."""
     cmd = RrCommand(auto_track=jnp.ones(()), shaft_rad=shaft_cmd_rad, trunnion_rad=trunnion_cmd_rad,
                     slew_high=jnp.ones(()))
+    return replace(ss, rr_state=antenna_drive(rr_p, ss.rr_state, lem_r, lem_v, body_from_m, csm_r, csm_v, cmd,
+                                              dt_frame))
+
+
+def rendezvous_radar_read(rr_p: RrParams, ss: SensorState, sample, key, frame, lem_r, lem_v, body_from_m,
+                          csm_r, csm_v) -> SensorState:
+    """One reading (RR-5, RR-6) from the antenna as driven when ``sample``, else the last one held."""
     rr_key = jax.random.key_data(jax.random.fold_in(jax.random.wrap_key_data(key), 0x52520))
-    st = antenna_drive(rr_p, ss.rr_state, lem_r, lem_v, body_from_m, csm_r, csm_v, cmd, dt_frame)
+    st = ss.rr_state
     m = jax.lax.cond(sample, lambda _: radar_reading(rr_p, st, rr_key, frame, lem_r, lem_v, body_from_m, csm_r, csm_v),
                      lambda _: ss.rr, None)
-    return replace(ss, rr_state=st, rr=m), rr_lgc_reading(m, sample)
+    return replace(ss, rr=m)
 
 
 def rr_lgc_reading(m: RrReading, fresh) -> RrLgcReading:
@@ -98,19 +115,35 @@ def discretes_from_imu(imu_out: dict, contact) -> Discretes:
 def landing_radar_stage(lr_p: LandingRadarParams, ss: SensorState, sample, key, frame, position_m,
                         velocity_mps, body_from_m, s_from_m, omega_moon_m, terrain, antenna_position):
     """One radar reading when ``sample`` (the LGC's sampling frame), else the last one held.
-    Returns (SensorState, LrReading for the LGC)."""
-    antenna_position = antenna_position_actual(lr_p, antenna_position)   # a stuck antenna stays at 1
+    Returns (SensorState, LrReading for the LGC): :func:`landing_radar_read`, then
+    :func:`lr_lgc_reading`."""
+    ss = landing_radar_read(lr_p, ss, sample, key, frame, position_m, velocity_mps, body_from_m, s_from_m,
+                            omega_moon_m, terrain, antenna_position)
+    return ss, lr_lgc_reading(lr_p, ss.lr, antenna_position, sample)
+
+
+def landing_radar_read(lr_p: LandingRadarParams, ss: SensorState, sample, key, frame, position_m,
+                       velocity_mps, body_from_m, s_from_m, omega_moon_m, terrain, antenna_position) -> SensorState:
+    """The landing radar's measurement from the true state when ``sample``, else the last one held;
+    ``antenna_position`` the LGC's command (a stuck antenna stays at 1)."""
+    antenna_position = antenna_position_actual(lr_p, antenna_position)
+
     def measure(_):
         return landing_radar_measure(lr_p, jax.random.fold_in(jax.random.wrap_key_data(key), frame),
                                      position_m, velocity_mps, body_from_m, s_from_m, omega_moon_m, terrain,
                                      antenna_position)
 
-    m = jax.lax.cond(sample, measure, lambda _: ss.lr, None)
-    reading = LrReading(slant_range_m=m.slant_range_m, velocity_antenna_mps=m.velocity_antenna_mps,
-                        altitude_good=m.altitude_good, velocity_good=m.velocity_good,
-                        antenna_position=jnp.asarray(antenna_position, jnp.float64),
-                        fresh=sample.astype(jnp.float64))
-    return replace(ss, lr=m), reading
+    return replace(ss, lr=jax.lax.cond(sample, measure, lambda _: ss.lr, None))
+
+
+def lr_lgc_reading(lr_p: LandingRadarParams, m: LrMeasurement, antenna_position, fresh) -> LrReading:
+    """The part of a landing-radar measurement the LGC receives (slant range, beam velocity,
+    data good, antenna position: ``antenna_position`` the LGC's command, a stuck antenna at 1);
+    ``fresh`` 1 in the frames the LGC samples it."""
+    return LrReading(slant_range_m=m.slant_range_m, velocity_antenna_mps=m.velocity_antenna_mps,
+                     altitude_good=m.altitude_good, velocity_good=m.velocity_good,
+                     antenna_position=jnp.asarray(antenna_position_actual(lr_p, antenna_position), jnp.float64),
+                     fresh=jnp.asarray(fresh).astype(jnp.float64))
 
 
 def lgc_inputs(time_s, pipa_counts, cdu_counts, lr: LrReading, crew: CrewInputs, imu_out: dict,

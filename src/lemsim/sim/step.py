@@ -17,7 +17,12 @@ frame-synchronous computer did):
    until the thrust along the local vertical exceeds its weight.
 
 Slower subsystems (DAP, LGC) run on the integer frame counter (``frame % period == 0``) so the
-same code runs under ``jit``, ``vmap`` and ``jacfwd``.
+same code runs under ``jit``, ``vmap`` and ``jacfwd``. With an LGC, the work of its sampling
+frames — the radar readings, the contact light, the crew's entries and the 2-s cycle, which read
+the state at the start of the frame — is the frame's first stage (``lgc_sampling``), and the rest
+of the frame (``frame_rest``) takes what it produced (``Sampled``); ``step`` is the two, and
+``advance`` runs many frames as segments from one sampling frame to the next, so the frames in
+between carry no sampling branch.
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ from lemsim.displays import visual
 from lemsim.lgc import computer as lgc_computer
 from lemsim.pgns.imu import ImuDrive, imu_update
 from lemsim.numerics import matvec3
-from lemsim.pytree import replace
+from lemsim.pytree import pytree_dataclass, replace
 from lemsim.sim import crew, events, mission, sensors, sequencer
 from lemsim.sim.state import Inputs, SimParams, SimState, Touchdown, time_s
 from lemsim.vehicle import dynamics
@@ -51,13 +56,39 @@ def _mass(mass_p, s: SimState):
                                       s.lem.rcs_propellant_kg, s.staged)
 
 
+@pytree_dataclass
+class Sampled:
+    """What the sampling stage (:func:`lgc_sampling`) hands the rest of its frame (:func:`frame_rest`)."""
+
+    done: jax.Array          # 1: the stage ran for this frame (its time skip and events are taken)
+    sample: jax.Array        # 1: the LGC sampled its hardware and ran its 2-s cycle (the LGC enabled)
+    contact: jax.Array       # the contact light it read
+    antenna_cmd: jax.Array   # the landing-radar antenna position the LGC commanded before its cycle
+
+
+def not_sampled() -> Sampled:
+    """A frame the sampling stage did not run in."""
+    z = jnp.zeros(())
+    return Sampled(done=z, sample=z, contact=z, antenna_cmd=z)
+
+
 def step(p: SimParams, s: SimState, u: Inputs) -> SimState:
-    """Advance the simulator by one base frame ``p.dt_s``."""
+    """Advance the simulator by one base frame ``p.dt_s``: with an ``[lgc]`` section the sampling
+    stage (:func:`lgc_sampling`, a real branch only in the LGC's sampling frames), then the rest
+    of the frame (:func:`frame_rest`)."""
+    if p.lgc is None:
+        return frame_rest(p, s, u, None)
+    s, sampled = lgc_sampling(p, s)
+    return frame_rest(p, s, u, sampled)
+
+
+def _frame_start(p: SimParams, s: SimState, taken):
+    """The start of a frame: the mission's time skip, then the events whose trigger holds (every
+    subsystem then sees the slot values in force, sim/events.py), unless ``taken`` (the sampling
+    stage took both for this frame). Returns (params in force, state, clock, switches)."""
     if p.mission is not None:                   # static: a whole mission (sim/mission.py)
-        s = mission.time_skip(p, s, time_s(p, s))
+        s = mission.time_skip(p, s, time_s(p, s), ~taken)
     t = time_s(p, s)
-    # 0. events: the rows whose trigger holds at the start of the frame fire; every subsystem
-    # then sees the slot values in force (sim/events.py)
     sw = s.switches
     if p.events is not None:                    # static: the scenario has events
         used = events.channels_used(p.events)
@@ -65,8 +96,94 @@ def step(p: SimParams, s: SimState, u: Inputs) -> SimState:
         if used:
             tel = telemetry(p, s)
             chv = {c: tel[c] for c in used}
-        sw = events.advance(p.events, sw, t, chv)
+        sw = jax_tree_where(taken, sw, events.advance(p.events, sw, t, chv))
         p = events.effective_params(p, sw)
+    return p, s, t, sw
+
+
+def lgc_sampling(p: SimParams, s: SimState):
+    """The first stage of a frame with an LGC. In its sampling frames (``frame % round(2 s/dt) ==
+    0``) the frame's start (:func:`_frame_start`), the truth turned into what the LGC's hardware
+    delivers at a sample — the landing-radar reading (and the rendezvous radar's drive and reading),
+    the contact light, the crew's entries — and the LGC's 2-s cycle on it, kept in the state;
+    other frames: the state unchanged. Returns (state, :class:`Sampled`)."""
+    period = lgc_computer.lgc_period_frames(p.dt_s, s.frame.dtype)
+    return jax.lax.cond(s.frame % period == 0, lambda x: _sampling(p, x), lambda x: (x, not_sampled()), s)
+
+
+def _sampling(p: SimParams, s: SimState):
+    p, s, t, sw = _frame_start(p, s, jnp.zeros((), bool))
+    dt = p.dt_s
+    mp0 = _mass(mass_model.mass_table(p.mass), s)
+    g0 = frames.quat_to_dcm(s.lem.attitude_q)
+    a_sm0 = s_from_m_at(p.moon, t)
+    sample = p.lgc.enabled > 0.5
+    antenna_cmd = lgc_computer.lr_antenna_command(s.lgc)
+    ss = sensors.landing_radar_read(p.landing_radar, s.sensors, sample, s.key, s.frame, s.lem.position_m,
+                                    s.lem.velocity_mps, g0, a_sm0, moon_omega_m(p.moon), p.terrain, antenna_cmd)
+    contact = jax.lax.cond(
+        sample, lambda _: sensors.lunar_contact(
+            altitude_above_terrain_m(p.terrain, a_sm0 @ (s.lem.position_m - g0.T @ mp0.cg_m))),
+        lambda _: jnp.zeros(()), None)
+    crew_state = jax.lax.cond(
+        sample, lambda c: crew.crew_enter(p.crew, c, t, s.lem.position_m, g0, a_sm0, s.lgc.guidance.phase, contact),
+        lambda c: c, s.crew)
+    if p.rendezvous_radar is not None:          # static: the rendezvous radar's reading at the sample
+        ss = _rr_drive(p, s, ss, t, g0)
+        csm_r0, csm_v0 = _csm_transponder(p, s, t)
+        ss = sensors.rendezvous_radar_read(p.rendezvous_radar, ss, sample, s.key, s.frame, s.lem.position_m,
+                                           s.lem.velocity_mps, g0, csm_r0, csm_v0)
+    sampled = Sampled(done=jnp.ones(()), sample=sample.astype(jnp.float64), contact=contact,
+                      antenna_cmd=antenna_cmd)
+    s = replace(s, switches=sw, sensors=ss, crew=crew_state)
+    inputs, _ = _lgc_inputs(p, s, sw, t, sampled, antenna_cmd)
+    lgc = lgc_computer.lgc_cycle_stage(p.lgc, s.lgc, inputs, s.frame, dt, s.refsmmat, sample)
+    return replace(s, lgc=lgc), sampled
+
+
+def _csm_transponder(p: SimParams, s: SimState, t):
+    """The CSM's transponder (CSM-3; the CSM's centre without [csm.attitude]) at time ``t``."""
+    csm_r0, csm_v0 = csm_state_at(s.csm, t - s.csm.time_since_epoch_s, p.mu_m3ps2)
+    return csm_point(s.csm.attitude, csm_r0, csm_v0, s.csm.attitude.transponder_body_m)
+
+
+def _rr_drive(p: SimParams, s: SimState, ss, t, g0):
+    """The rendezvous radar antenna's frame toward the LGC's designate (every frame)."""
+    csm_r0, csm_v0 = _csm_transponder(p, s, t)
+    rr_cmd = s.lgc.rendezvous.rr_cmd_rad
+    return sensors.rendezvous_radar_drive(p.rendezvous_radar, ss, s.lem.position_m, s.lem.velocity_mps, g0,
+                                          csm_r0, csm_v0, rr_cmd[0], rr_cmd[1], p.dt_s)
+
+
+def _lgc_inputs(p: SimParams, s: SimState, sw, t, sampled: Sampled, antenna_cmd):
+    """The LGC's hardware inputs of the frame (sim/sensors.py) and the crew's inputs among them:
+    the radar readings (fresh in a sampling frame), the crew's controls and the events' crew
+    inputs (the click counts in sampling frames only), the counters, discretes and clock."""
+    read = sampled.sample > 0.5
+    lr_reading = sensors.lr_lgc_reading(p.landing_radar, s.sensors.lr, antenna_cmd, sampled.sample)
+    crew_in = crew.crew_inputs(s.crew)
+    crew_in = dataclasses.replace(
+        crew_in, engine_stop=jnp.maximum(crew_in.engine_stop, events.crew_input(p, sw, "engine_stop")),
+        rod_mode=jnp.maximum(crew_in.rod_mode, events.crew_input(p, sw, "rod_mode")),
+        rod_clicks=crew_in.rod_clicks + jnp.where(read, events.crew_input(p, sw, "rod_clicks"), 0.0),
+        lpd_clicks=jnp.where(read, events.crew_input(p, sw, "lpd_clicks"), 0.0),
+        attitude_hold=events.crew_input(p, sw, "attitude_hold"),
+        aca_rate_radps=jnp.stack([events.crew_input(p, sw, f"aca_rate_{a}_degps") for a in "xyz"]) * (jnp.pi / 180.0),
+        ttca=jnp.stack([events.crew_input(p, sw, f"ttca_{a}") for a in "xyz"]),
+        abort=jnp.maximum(crew_in.abort, events.crew_input(p, sw, "abort")),
+        abort_stage=jnp.maximum(crew_in.abort_stage, events.crew_input(p, sw, "abort_stage")))
+    rr_reading = None
+    if p.rendezvous_radar is not None:
+        rr_reading = sensors.rr_lgc_reading(s.sensors.rr, sampled.sample)
+    inputs = sensors.lgc_inputs(t, s.imu.pipa.counts, s.imu.cdu_counts, lr_reading, crew_in, s.imu_out,
+                                sampled.contact, rr_reading)
+    return inputs, crew_in
+
+
+def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) -> SimState:
+    """The frame after its sampling stage (``sampled``; ``None`` without an LGC)."""
+    taken = jnp.zeros((), bool) if sampled is None else sampled.done > 0.5
+    p, s, t, sw = _frame_start(p, s, taken)
     dt = p.dt_s
     pp = p.propulsion
 
@@ -77,47 +194,20 @@ def step(p: SimParams, s: SimState, u: Inputs) -> SimState:
     lgc_state = s.lgc
     sensors_state, crew_state = s.sensors, s.crew
     if p.lgc is not None:                       # static: the scenario has an [lgc] section
-        # 1a. sensor and crew stages: the truth turned into what the LGC's hardware delivers
+        # 1a. the hardware's inputs (read in the sampling stage where it ran, else held)
         g0 = frames.quat_to_dcm(s.lem.attitude_q)
         a_sm0 = s_from_m_at(p.moon, t)
-        sample = (p.lgc.enabled > 0.5) & (s.frame % lgc_computer.lgc_period_frames(dt, s.frame.dtype) == 0)
-        sensors_state, lr_reading = sensors.landing_radar_stage(
-            p.landing_radar, s.sensors, sample, s.key, s.frame, s.lem.position_m, s.lem.velocity_mps, g0, a_sm0,
-            moon_omega_m(p.moon), p.terrain, lgc_computer.lr_antenna_command(s.lgc))
-        # the contact light, read (like the radar) at the LGC's sampling frames only
-        contact = jax.lax.cond(
-            sample, lambda _: sensors.lunar_contact(
-                altitude_above_terrain_m(p.terrain, a_sm0 @ (s.lem.position_m - g0.T @ mp0.cg_m))),
-            lambda _: jnp.zeros(()), None)
-        crew_state = jax.lax.cond(
-            sample, lambda c: crew.crew_enter(p.crew, c, t, s.lem.position_m, g0, a_sm0, s.lgc.guidance.phase,
-                                              contact),
-            lambda c: c, s.crew)
-        crew_in = crew.crew_inputs(crew_state)
-        crew_in = dataclasses.replace(
-            crew_in, engine_stop=jnp.maximum(crew_in.engine_stop, events.crew_input(p, sw, "engine_stop")),
-            rod_mode=jnp.maximum(crew_in.rod_mode, events.crew_input(p, sw, "rod_mode")),
-            rod_clicks=crew_in.rod_clicks + jnp.where(sample, events.crew_input(p, sw, "rod_clicks"), 0.0),
-            lpd_clicks=jnp.where(sample, events.crew_input(p, sw, "lpd_clicks"), 0.0),
-            attitude_hold=events.crew_input(p, sw, "attitude_hold"),
-            aca_rate_radps=jnp.stack([events.crew_input(p, sw, f"aca_rate_{a}_degps") for a in "xyz"]) * (jnp.pi / 180.0),
-            ttca=jnp.stack([events.crew_input(p, sw, f"ttca_{a}") for a in "xyz"]),
-            abort=jnp.maximum(crew_in.abort, events.crew_input(p, sw, "abort")),
-            abort_stage=jnp.maximum(crew_in.abort_stage, events.crew_input(p, sw, "abort_stage")))
+        sample = sampled.sample > 0.5
+        antenna_cmd = jnp.where(taken, sampled.antenna_cmd, lgc_computer.lr_antenna_command(s.lgc))
+        if p.rendezvous_radar is not None:      # static: the antenna drives every frame
+            driven = _rr_drive(p, s, s.sensors, t, g0)
+            sensors_state = replace(s.sensors, rr_state=jax_tree_where(taken, s.sensors.rr_state, driven.rr_state))
+            s = replace(s, sensors=sensors_state)
+        inputs, _ = _lgc_inputs(p, s, sw, t, sampled, antenna_cmd)
         sw = events.clear_crew_clicks(p, sw, sample)
-        rr_reading = None
-        if p.rendezvous_radar is not None:      # static: the rendezvous radar, at the LGC's samples
-            csm_r0, csm_v0 = csm_state_at(s.csm, t - s.csm.time_since_epoch_s, p.mu_m3ps2)
-            # the RR tracks the transponder on the CSM's body (CSM-3; the CSM's centre without [csm.attitude])
-            csm_r0, csm_v0 = csm_point(s.csm.attitude, csm_r0, csm_v0, s.csm.attitude.transponder_body_m)
-            rr_cmd = s.lgc.rendezvous.rr_cmd_rad
-            sensors_state, rr_reading = sensors.rendezvous_radar_stage(
-                p.rendezvous_radar, sensors_state, sample, s.key, s.frame, s.lem.position_m, s.lem.velocity_mps,
-                g0, csm_r0, csm_v0, rr_cmd[0], rr_cmd[1], dt)
-        inputs = sensors.lgc_inputs(t, s.imu.pipa.counts, s.imu.cdu_counts, lr_reading, crew_in,
-                                    s.imu_out, contact, rr_reading)
-        # 1b. the LGC (DAP every 0.1 s, navigation/guidance every 2 s) on the frame counter
-        lgc_state = lgc_computer.lgc_frame(p.lgc, s.lgc, inputs, s.frame, dt, s.refsmmat)
+        # 1b. the LGC's frame after its cycle (DAP every 0.1 s) on the frame counter
+        lgc_state = lgc_computer.lgc_after_cycle(p.lgc, s.lgc, inputs, s.frame, dt, s.refsmmat, sample,
+                                                 antenna_cmd)
         # 1c. the crew reads the displays the cycle just updated (decisions for the next cycle)
         crew_state = jax.lax.cond(
             sample, lambda c: crew.crew_observe(p.crew, c, t, s.lem.position_m, g0, a_sm0,
@@ -282,6 +372,27 @@ def step(p: SimParams, s: SimState, u: Inputs) -> SimState:
         switches=sw,
         mission=s.mission,
     )
+
+
+def advance(p: SimParams, s: SimState, u: Inputs, frames) -> SimState:
+    """``frames`` base frames from ``s`` (an integer, traced or not): ``step`` that many times.
+    With an ``[lgc]`` section the frames run in segments from one LGC sampling frame to the next:
+    the sampling stage once (:func:`lgc_sampling`), then :func:`frame_rest` for each frame, the
+    first with the stage's :class:`Sampled` — so 39 frames of 40 carry none of the sampling
+    branches or the copies XLA makes for their idle sides. The values are those of ``step``."""
+    if p.lgc is None:
+        return jax.lax.fori_loop(0, frames, lambda _, st: step(p, st, u), s)
+    period = lgc_computer.lgc_period_frames(p.dt_s, s.frame.dtype)
+    end = s.frame + frames
+
+    def segment(st):
+        st, sampled = lgc_sampling(p, st)
+        first = st.frame
+        upto = jnp.minimum((first // period + 1) * period, end)     # the next sampling frame
+        return jax.lax.fori_loop(first, upto, lambda i, x: frame_rest(
+            p, x, u, jax_tree_where(i == first, sampled, not_sampled())), st)
+
+    return jax.lax.while_loop(lambda st: st.frame < end, segment, s)
 
 
 def jax_tree_where(cond, a, b):
