@@ -428,13 +428,13 @@ def end_check_chunk(frames_per_record: int, records_per_chunk: int):
     full telemetry's visual and IMU channels would be pushed forward for nothing), plus a flag
     of a non-finite rigid-body state (the full run checks every channel)."""
     from lemsim.sim.state import time_s
-    from lemsim.sim.step import step
+    from lemsim.sim.step import advance
     from lemsim.vehicle import propulsion as prop
 
     u = Inputs.none()
 
     def record(p, s):
-        s, _ = jax.lax.scan(lambda st, _: (step(p, st, u), None), s, None, length=frames_per_record)
+        s = advance(p, s, u, frames_per_record)
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(s.lem)]))
         return s, {"time_s": time_s(p, s), "frame": s.frame, "true.landed": s.landed,
                    "dps.propellant_kg": s.lem.dps_propellant_kg,
