@@ -79,8 +79,7 @@ def parse_hlo(text: str):
             loc, parent = frames[frame_id]
             f, fn, ln = locs[loc]
             path = files[f]
-            if ("/lemsim/" in path and not path.endswith("sim/run.py")
-                    and not (path.endswith("/numerics.py") and funcs[fn] == "cond")):
+            if "/lemsim/" in path and not path.endswith("sim/run.py"):
                 return f"{path.split('/lemsim/')[1]}:{ln} {funcs[fn]}"
             if parent == frame_id:
                 break
@@ -130,9 +129,9 @@ def frame_table(text: str, frames: int | None = None, between: bool = False):
     """(opcode counts of the frame loop's body, [(source, thunks per branch)] of its conditionals,
     calls and loops). The frame loop is the while loop of ``frames`` trips or, where the count is
     an argument (``sim.run._record_chunk``'s loop) and so unknown, the while loop with the largest
-    body: with an LGC, ``sim.step.advance``'s segment loop, whose body is one frame the counter
-    decides (an LGC sampling frame where it is on one) and the loop over the frames between two
-    samples. ``between``: the body of that inner loop instead (39 frames of 40)."""
+    body: with an LGC, ``sim.step.advance``'s segment loop, whose body is the LGC's sampling stage
+    and the loop over the segment's frames. ``between``: the body of that inner loop instead (the
+    rest of each frame, ``sim.step.frame_rest``)."""
     comps, source = parse_hlo(text)
     loops = [(name, line) for body in comps.values() for name, op, line in body if op == "while"]
     fixed = [x for x in loops if frames is not None and trip_count(x[1]) == frames]
@@ -236,11 +235,11 @@ def print_tables(text: str, frames: int) -> None:
     """The frame loop's table and, with an LGC, that of the frames between its samples."""
     inner = frame_table(text, frames, between=True)
     if inner is not None:
-        print("\none frame the counter decides (every LGC sampling frame, and each record's first), "
-              "with the loop over the frames that follow it:")
+        print("\na segment (sim.step.advance): the LGC's sampling stage, a real branch in its sampling "
+              "frames, then the loop over the segment's frames:")
     print_table(*frame_table(text, frames))
     if inner is not None:
-        print("\na frame between two LGC samples (39 frames of 40):")
+        print("\na frame of the segment (sim.step.frame_rest; the stage's branch runs in 1 frame of 40):")
         print_table(*inner)
 
 
