@@ -207,3 +207,17 @@ def test_importing_lemsim_turns_glibcs_fastbins_off_unless_told_not_to():
     assert probe(base) == ("True", 0)
     flag, held = probe({**base, "LEMSIM_MALLOC": "default"})
     assert flag == "False" and held >= 100 * 40
+
+
+def test_the_batch_chunks_key_names_its_dispersed_leaves_in_an_order_no_hash_seed_changes():
+    """A Monte Carlo process finds its batch chunk on disk by a key that includes the dispersed
+    parameter paths; a frozenset lists strings in an order set by the interpreter's hash seed,
+    so a key written from it would differ (and miss) in every new process."""
+    paths = ["lgc.nav.site_radius_m", "imu.gyro.bias_radps", "mass.dps_propellant_kg", "terrain.seed",
+             "propulsion.dps_isp_s", "landing_radar.noise_m", "imu.accel.bias_mps2", "lgc.initial_error_m"]
+    code = ("from lemsim.sim import run; "
+            f"print(repr(run._jitted_batch_chunk(50, frozenset({paths!r})).static))")
+    keys = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                           env=dict(os.environ, PYTHONHASHSEED=str(seed))).stdout for seed in (1, 2, 3)}
+    assert len(keys) == 1, keys
+    assert sorted(paths)[0] in keys.pop()

@@ -236,7 +236,10 @@ def _jitted_batch_chunk(records_per_chunk: int, batched: frozenset) -> Callable:
         with members_axis("members") as name:
             return jax.vmap(chunk, in_axes=(pa, sa, None, None), out_axes=(sa, 0), axis_name=name)(p, s, u, frames)
 
-    return jax.jit(run_members)
+    # on disk by a key computed without tracing (lemsim.jitcache), as the single run's chunk: a warm
+    # ``lemsim montecarlo`` neither traces nor lowers the vmapped loop
+    return jitcache.jit(run_members, name="lemsim.sim.run.batch_chunk",
+                        static=(records_per_chunk, tuple(sorted(batched))))
 
 
 @functools.lru_cache(maxsize=16)
@@ -256,7 +259,7 @@ def batch_initial_telemetry(batched: frozenset) -> Callable:
         pa, sa = batch_axes(p, s, batched)
         return jax.vmap(telemetry, in_axes=(pa, sa))(p, s)
 
-    return jax.jit(fn)
+    return jitcache.jit(fn, name="lemsim.sim.run.batch_initial_telemetry", static=tuple(sorted(batched)))
 
 
 def split_batch(p_batch: SimParams):
