@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from lemsim import jitcache
 from lemsim.numerics import value_with_derivative
 from lemsim.sim.state import Inputs
 
@@ -474,7 +475,12 @@ def _jvp_chunk_fn(frames_per_record: int, records_per_chunk: int, p_def, p_mask,
             lambda a, b: f(a, pc, pi, b, sc, si), (pd, sd), (tp_k, ts_k), has_aux=True)
         return (_unpick(s_diff, sd1, sc1), {**tel_f, **tel_d}), tangent, (si1, tel_i)
 
-    return jax.jit(jax.vmap(one, in_axes=(None, None, None, None, 0, 0), out_axes=(None, 0, None)))
+    # on disk by a key computed without tracing (lemsim.jitcache): a warm ``lemsim sensitivity``
+    # does not trace the pushed-forward loop again (≈ 10 s)
+    return jitcache.jit(jax.vmap(one, in_axes=(None, None, None, None, 0, 0), out_axes=(None, 0, None)),
+                        name="lemsim.analysis.sensitivity.jvp_chunk",
+                        static=(frames_per_record, records_per_chunk, str(p_def), p_mask, str(s_def), s_mask,
+                                p_diff, s_diff))
 
 
 def write(sens: Sensitivity, out_dir: Path, name: str) -> list[Path]:
