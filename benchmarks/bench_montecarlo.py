@@ -91,20 +91,23 @@ def batch(built, n: int, repeat: int, label: str = "") -> float:
     return w / n
 
 
-def end_to_end(scenario: str, runs: int, batch_size: int | None) -> None:
+def end_to_end(scenario: str, runs: int, batch_size: int | None, workers: int | None = None) -> None:
     """``lemsim montecarlo SCENARIO --runs N --no-report`` in a fresh process (import, build,
-    compile or cache load, runs, outputs)."""
+    compile or cache load, runs, outputs); ``workers``: on a LocalCluster of that many workers."""
     exe = Path(sys.executable).with_name("lemsim")
     cmd = [str(exe)] if exe.is_file() else [sys.executable, "-c", "from lemsim.cli import app; app()"]
     with tempfile.TemporaryDirectory() as out:
         cmd += ["montecarlo", scenario, "--runs", str(runs), "--out", out, "--no-report", "--no-lincov"]
         if batch_size:
             cmd += ["--batch", str(batch_size)]
+        if workers:
+            cmd += ["--workers", str(workers)]
         t = time.perf_counter()
         res = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, COLUMNS="200"))
         wall = time.perf_counter() - t
     tail = [line for line in res.stdout.splitlines() if "landed within" in line]
-    print(f"lemsim montecarlo --runs {runs:,}{'' if not batch_size else f' --batch {batch_size}'} end to end: "
+    print(f"lemsim montecarlo --runs {runs:,}{'' if not batch_size else f' --batch {batch_size}'}"
+          f"{'' if not workers else f' --workers {workers}'} end to end: "
           f"{wall:.1f} s wall ({wall / runs * 1e3:.1f} ms per landing), exit {res.returncode}"
           + (f"; {tail[0].strip()}" if tail else ""))
     if res.returncode:
@@ -149,6 +152,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1, help="timed batches per size after the first")
     ap.add_argument("--e2e-runs", type=int, default=0, help="lemsim montecarlo --runs N end to end (0: skip)")
     ap.add_argument("--e2e-batch", type=int, default=None, help="its --batch (default: lemsim's)")
+    ap.add_argument("--e2e-workers", type=int, default=None, help="its --workers (default: none, in process)")
     ap.add_argument("--sensitivity", type=int, nargs="*", default=[],
                     help="K-parameter sensitivities, one per K (e.g. 1 10 30; the issue's aim is for 30)")
     ap.add_argument("--gpu-batch", type=int, default=None,
@@ -181,7 +185,7 @@ def main() -> None:
             per = batch(built, n_gpu, 1, label=" (GPU)")
             print(f"  -> 1,000,000 landings in about {per * 1e6 / 60:.1f} min at this rate (aim ≤ 5 min on one H100)")
     if args.e2e_runs:
-        end_to_end(args.scenario, args.e2e_runs, args.e2e_batch)
+        end_to_end(args.scenario, args.e2e_runs, args.e2e_batch, args.e2e_workers)
     if args.sensitivity:
         if one is None:
             one = single(built)
