@@ -175,20 +175,24 @@ def test_a_frame_keeps_every_state_leaf_type(name):
 
 
 
-def test_frames_run_in_lgc_segments_equal_the_frames_stepped_one_by_one():
+@pytest.mark.parametrize("name", ["descent", "rendezvous"])
+def test_frames_run_in_lgc_segments_equal_the_frames_stepped_one_by_one(name):
     """``step.advance`` runs the frames from one LGC sampling frame to the next as one segment
     (the sampling stage once, then the rest of each frame); stepping ``step`` frame by frame (the
     sampling stage's branch tried in every frame) must give the same state, bit for bit — here
-    from a start between two samples to an end between two others, across three sampling frames,
-    with event rows acting (a crew click, counted and cleared at a sample; a conditional row)."""
+    from a start between two samples to an end between two others, across three sampling frames:
+    the descent with event rows acting (a crew click, counted and cleared at a sample; a
+    conditional row), the rendezvous with its radar's antenna driven in every frame (by the stage
+    in the sampling ones) and read at the samples."""
     from lemsim.sim.step import advance, step
     from lemsim.sim.state import time_s
 
-    data = scenario.load("descent").model_dump()
-    built0 = scenario.build(scenario.parse(data))
-    t0 = float(time_s(built0.params, built0.state))
-    data["events"] = [{"at_s": t0 + 1.3, "crew": {"rod_clicks": 2.0}},
-                      {"when": "lgc.altitude_m < 1e9", "repeat": "while", "crew": {"ttca_x": 0.0}}]
+    data = scenario.load(name).model_dump()
+    if name == "descent":
+        built0 = scenario.build(scenario.parse(data))
+        t0 = float(time_s(built0.params, built0.state))
+        data["events"] = [{"at_s": t0 + 1.3, "crew": {"rod_clicks": 2.0}},
+                          {"when": "lgc.altitude_m < 1e9", "repeat": "while", "crew": {"ttca_x": 0.0}}]
     built = scenario.build(scenario.parse(data))
     p, s0, u = built.params, built.state, Inputs.none()
     period = int(round(2.0 / float(p.dt_s)))
@@ -203,6 +207,45 @@ def test_frames_run_in_lgc_segments_equal_the_frames_stepped_one_by_one():
                                                          jax.tree_util.tree_leaves(got))
            if not np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)]
     assert not bad, bad
-    # the rows acted (the timed one once, the conditional one in every frame), the LGC cycled
-    np.testing.assert_array_equal(np.asarray(ref.switches.fired), [1.0, n1 + n2])
+    # the LGC cycled; the rows acted (the timed one once, the conditional one in every frame); the
+    # radar's antenna moved and its reading changed
     assert not np.array_equal(np.asarray(ref.lgc.nav.position_m), np.asarray(s0.lgc.nav.position_m))
+    if name == "descent":
+        np.testing.assert_array_equal(np.asarray(ref.switches.fired), [1.0, n1 + n2])
+    else:
+        moved = [not np.array_equal(np.asarray(a), np.asarray(b)) for a, b in
+                 zip(jax.tree_util.tree_leaves(ref.sensors.rr_state), jax.tree_util.tree_leaves(s0.sensors.rr_state))]
+        read = [not np.array_equal(np.asarray(a), np.asarray(b)) for a, b in
+                zip(jax.tree_util.tree_leaves(ref.sensors.rr), jax.tree_util.tree_leaves(s0.sensors.rr))]
+        assert any(moved) and any(read), (moved, read)
+
+
+def test_a_sampling_frame_drives_the_rendezvous_radar_antenna_once():
+    """In an LGC sampling frame the sampling stage drives the rendezvous radar's antenna (the
+    reading needs the frame's pointing) and the rest of the frame must not drive it again: the
+    antenna after the frame is one drive (RR-3, RR-4) of the frame's start — the LEM's true state,
+    the CSM's transponder and the LGC's designate — toward the designate, written out here."""
+    from lemsim.sim import sensors
+    from lemsim.sim.state import time_s
+    from lemsim.sim.step import step
+    from lemsim.vehicle.csm import csm_point, csm_state_at
+
+    built = scenario.build(scenario.load("rendezvous"))
+    p, s, u = built.params, built.state, Inputs.none()
+    step_j = jax.jit(step)
+    for _ in range(200):                       # 10 s in: the antenna is slewing to the CSM
+        s = step_j(p, s, u)
+    assert int(s.frame) % int(round(2.0 / float(p.dt_s))) == 0          # a sampling frame
+    out = step_j(p, s, u)
+    t = time_s(p, s)
+    csm_r, csm_v = csm_state_at(s.csm, t - s.csm.time_since_epoch_s, p.mu_m3ps2)
+    csm_r, csm_v = csm_point(s.csm.attitude, csm_r, csm_v, s.csm.attitude.transponder_body_m)
+    cmd = s.lgc.rendezvous.rr_cmd_rad
+    once = sensors.rendezvous_radar_drive(p.rendezvous_radar, s.sensors, s.lem.position_m, s.lem.velocity_mps,
+                                          frames.quat_to_dcm(s.lem.attitude_q), csm_r, csm_v, cmd[0], cmd[1],
+                                          p.dt_s).rr_state
+    for a, b, c in zip(jax.tree_util.tree_leaves(out.sensors.rr_state), jax.tree_util.tree_leaves(once),
+                       jax.tree_util.tree_leaves(s.sensors.rr_state)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-15)
+    assert any(not np.array_equal(np.asarray(b), np.asarray(c)) for b, c in
+               zip(jax.tree_util.tree_leaves(once), jax.tree_util.tree_leaves(s.sensors.rr_state)))
