@@ -1,7 +1,8 @@
 """Whole runs: chunked ``lax.scan`` on the device, a Python loop between chunks on the host.
 
-Inside a chunk the frames run as a nested scan — outer over telemetry records, inner over the
-base frames of one record — so telemetry is computed only when it is kept. Between chunks the
+Inside a chunk the frames run as nested loops — outer over telemetry records, inner over the
+base frames of one record (``sim.step.advance``: with an LGC, segments from one of its sampling
+frames to the next) — so telemetry is computed only when it is kept. Between chunks the
 host streams the records to the recorder, advances the progress bar and checks the end
 conditions: end time, touchdown, DPS propellant exhausted, a stop request (SIGINT/SIGTERM,
 see :func:`stop_on_signals`: the run ends after the chunk in progress with reason
