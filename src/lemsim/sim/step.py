@@ -136,7 +136,7 @@ def _sampling(p: SimParams, s: SimState):
     sampled = Sampled(done=jnp.ones(()), sample=sample.astype(jnp.float64), contact=contact,
                       antenna_cmd=antenna_cmd)
     s = replace(s, switches=sw, sensors=ss, crew=crew_state)
-    inputs, _ = _lgc_inputs(p, s, sw, t, sampled, antenna_cmd)
+    inputs = _lgc_inputs(p, s, sw, t, sampled, antenna_cmd)
     lgc = lgc_computer.lgc_cycle_stage(p.lgc, s.lgc, inputs, s.frame, dt, s.refsmmat, sample)
     return replace(s, lgc=lgc), sampled
 
@@ -156,9 +156,9 @@ def _rr_drive(p: SimParams, s: SimState, ss, t, g0):
 
 
 def _lgc_inputs(p: SimParams, s: SimState, sw, t, sampled: Sampled, antenna_cmd):
-    """The LGC's hardware inputs of the frame (sim/sensors.py) and the crew's inputs among them:
-    the radar readings (fresh in a sampling frame), the crew's controls and the events' crew
-    inputs (the click counts in sampling frames only), the counters, discretes and clock."""
+    """The LGC's hardware inputs of the frame (sim/sensors.py): the radar readings (fresh in a
+    sampling frame), the crew's controls with the events' crew inputs (the click counts in
+    sampling frames only), the counters, discretes and clock."""
     read = sampled.sample > 0.5
     lr_reading = sensors.lr_lgc_reading(p.landing_radar, s.sensors.lr, antenna_cmd, sampled.sample)
     crew_in = crew.crew_inputs(s.crew)
@@ -175,9 +175,8 @@ def _lgc_inputs(p: SimParams, s: SimState, sw, t, sampled: Sampled, antenna_cmd)
     rr_reading = None
     if p.rendezvous_radar is not None:
         rr_reading = sensors.rr_lgc_reading(s.sensors.rr, sampled.sample)
-    inputs = sensors.lgc_inputs(t, s.imu.pipa.counts, s.imu.cdu_counts, lr_reading, crew_in, s.imu_out,
-                                sampled.contact, rr_reading)
-    return inputs, crew_in
+    return sensors.lgc_inputs(t, s.imu.pipa.counts, s.imu.cdu_counts, lr_reading, crew_in, s.imu_out,
+                              sampled.contact, rr_reading)
 
 
 def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) -> SimState:
@@ -203,7 +202,7 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
             driven = _rr_drive(p, s, s.sensors, t, g0)
             sensors_state = replace(s.sensors, rr_state=jax_tree_where(taken, s.sensors.rr_state, driven.rr_state))
             s = replace(s, sensors=sensors_state)
-        inputs, _ = _lgc_inputs(p, s, sw, t, sampled, antenna_cmd)
+        inputs = _lgc_inputs(p, s, sw, t, sampled, antenna_cmd)
         sw = events.clear_crew_clicks(p, sw, sample)
         # 1b. the LGC's frame after its cycle (DAP every 0.1 s) on the frame counter
         lgc_state = lgc_computer.lgc_after_cycle(p.lgc, s.lgc, inputs, s.frame, dt, s.refsmmat, sample,
