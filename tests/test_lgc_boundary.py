@@ -52,7 +52,8 @@ def test_the_computer_input_type_holds_only_hardware():
 def test_the_computer_functions_take_no_truth():
     truthy = ("truth", "position", "velocity", "attitude", "body_from_m", "mass", "inertia", "cg", "terrain",
               "s_from_m", "omega_moon", "key")
-    for fn in (computer.lgc_frame, computer._lgc_cycle, computer._doi_frame, computer._dap_cycle,
+    for fn in (computer.lgc_frame, computer.lgc_cycle_stage, computer.lgc_after_cycle, computer._lgc_cycle,
+               computer._doi_frame, computer._dap_cycle,
                computer._ascent_cycle, computer._ascent_frame, computer._rendezvous_cycle,
                computer._rendezvous_dap):
         names = list(inspect.signature(fn).parameters)

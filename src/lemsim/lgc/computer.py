@@ -661,16 +661,15 @@ def lgc_after_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, frame, dt, refsm
     dap_period = jnp.maximum(jnp.round(p.dap.cycle_s / dt), 1.0).astype(frame.dtype)
     dt_cycle = lgc_period_frames(dt, frame.dtype).astype(jnp.float64) * dt
     on = p.enabled > 0.5
-    do_lgc = did_cycle
     do_dap = on & (frame % dap_period == 0)
     do_doi = on & (p.program > 0.5) & (p.program < 1.5)
-    ls = jax.lax.cond(do_doi, lambda x: _doi_frame(p, x, inp, refsmmat, do_lgc, dt), lambda x: x, ls)
+    ls = jax.lax.cond(do_doi, lambda x: _doi_frame(p, x, inp, refsmmat, did_cycle, dt), lambda x: x, ls)
     do_asc = on & (ls.ascent.phase > 0.5)
     ls = jax.lax.cond(do_asc, lambda x: _ascent_frame(p, x, inp, dt), lambda x: x, ls)
     phase = ls.guidance.phase
     flying = (phase > dg.PHASE_INACTIVE) & (phase < dg.PHASE_TOUCHDOWN)
     descent = flying & (ls.program < 0.5)
-    alarms = al.alarm_frame(p.alarms, ls.alarms, inp, do_lgc, flying & on, descent & on, p.lr_enabled > 0.5,
+    alarms = al.alarm_frame(p.alarms, ls.alarms, inp, did_cycle, flying & on, descent & on, p.lr_enabled > 0.5,
                             ls.lr_altitude_good, ls.lr_velocity_good, antenna_cmd, dt_cycle)
     ls = replace(ls, alarms=alarms)
     ls = replace(ls, jets_s=jnp.zeros(16))

@@ -82,12 +82,13 @@ def step(p: SimParams, s: SimState, u: Inputs) -> SimState:
     return frame_rest(p, s, u, sampled)
 
 
-def _frame_start(p: SimParams, s: SimState, taken):
+def _frame_start(p: SimParams, s: SimState, taken=None):
     """The start of a frame: the mission's time skip, then the events whose trigger holds (every
     subsystem then sees the slot values in force, sim/events.py), unless ``taken`` (the sampling
-    stage took both for this frame). Returns (params in force, state, clock, switches)."""
+    stage took both for this frame; ``None``: no stage ran). Returns (params in force, state,
+    clock, switches)."""
     if p.mission is not None:                   # static: a whole mission (sim/mission.py)
-        s = mission.time_skip(p, s, time_s(p, s), ~taken)
+        s = mission.time_skip(p, s, time_s(p, s), True if taken is None else ~taken)
     t = time_s(p, s)
     sw = s.switches
     if p.events is not None:                    # static: the scenario has events
@@ -96,7 +97,8 @@ def _frame_start(p: SimParams, s: SimState, taken):
         if used:
             tel = telemetry(p, s)
             chv = {c: tel[c] for c in used}
-        sw = jax_tree_where(taken, sw, events.advance(p.events, sw, t, chv))
+        advanced = events.advance(p.events, sw, t, chv)
+        sw = advanced if taken is None else jax_tree_where(taken, sw, advanced)
         p = events.effective_params(p, sw)
     return p, s, t, sw
 
@@ -112,7 +114,7 @@ def lgc_sampling(p: SimParams, s: SimState):
 
 
 def _sampling(p: SimParams, s: SimState):
-    p, s, t, sw = _frame_start(p, s, jnp.zeros((), bool))
+    p, s, t, sw = _frame_start(p, s)
     dt = p.dt_s
     mp0 = _mass(mass_model.mass_table(p.mass), s)
     g0 = frames.quat_to_dcm(s.lem.attitude_q)
@@ -129,8 +131,8 @@ def _sampling(p: SimParams, s: SimState):
         sample, lambda c: crew.crew_enter(p.crew, c, t, s.lem.position_m, g0, a_sm0, s.lgc.guidance.phase, contact),
         lambda c: c, s.crew)
     if p.rendezvous_radar is not None:          # static: the rendezvous radar's reading at the sample
-        ss = _rr_drive(p, s, ss, t, g0)
         csm_r0, csm_v0 = _csm_transponder(p, s, t)
+        ss = _rr_drive(p, s, ss, g0, csm_r0, csm_v0)
         ss = sensors.rendezvous_radar_read(p.rendezvous_radar, ss, sample, s.key, s.frame, s.lem.position_m,
                                            s.lem.velocity_mps, g0, csm_r0, csm_v0)
     sampled = Sampled(done=jnp.ones(()), sample=sample.astype(jnp.float64), contact=contact,
@@ -147,9 +149,8 @@ def _csm_transponder(p: SimParams, s: SimState, t):
     return csm_point(s.csm.attitude, csm_r0, csm_v0, s.csm.attitude.transponder_body_m)
 
 
-def _rr_drive(p: SimParams, s: SimState, ss, t, g0):
+def _rr_drive(p: SimParams, s: SimState, ss, g0, csm_r0, csm_v0):
     """The rendezvous radar antenna's frame toward the LGC's designate (every frame)."""
-    csm_r0, csm_v0 = _csm_transponder(p, s, t)
     rr_cmd = s.lgc.rendezvous.rr_cmd_rad
     return sensors.rendezvous_radar_drive(p.rendezvous_radar, ss, s.lem.position_m, s.lem.velocity_mps, g0,
                                           csm_r0, csm_v0, rr_cmd[0], rr_cmd[1], p.dt_s)
@@ -181,7 +182,7 @@ def _lgc_inputs(p: SimParams, s: SimState, sw, t, sampled: Sampled, antenna_cmd)
 
 def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) -> SimState:
     """The frame after its sampling stage (``sampled``; ``None`` without an LGC)."""
-    taken = jnp.zeros((), bool) if sampled is None else sampled.done > 0.5
+    taken = None if sampled is None else sampled.done > 0.5
     p, s, t, sw = _frame_start(p, s, taken)
     dt = p.dt_s
     pp = p.propulsion
@@ -199,7 +200,7 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
         sample = sampled.sample > 0.5
         antenna_cmd = jnp.where(taken, sampled.antenna_cmd, lgc_computer.lr_antenna_command(s.lgc))
         if p.rendezvous_radar is not None:      # static: the antenna drives every frame
-            driven = _rr_drive(p, s, s.sensors, t, g0)
+            driven = _rr_drive(p, s, s.sensors, g0, *_csm_transponder(p, s, t))
             sensors_state = replace(s.sensors, rr_state=jax_tree_where(taken, s.sensors.rr_state, driven.rr_state))
             s = replace(s, sensors=sensors_state)
         inputs = _lgc_inputs(p, s, sw, t, sampled, antenna_cmd)
