@@ -183,6 +183,17 @@ def hlo_body_work(text: str, weight):
     return f, t, conds
 
 
+def _conds(fn, calling: str = "") -> list[str]:
+    """The sources (``file:line`` under ``lemsim/``, as the jaxpr's and the HLO's source labels
+    name them) of the ``lax.cond`` calls in ``fn``'s body (those whose line names ``calling``), in
+    order."""
+    import inspect
+
+    lines, start = inspect.getsourcelines(fn)
+    path = inspect.getsourcefile(fn).replace(os.sep, "/").split("/lemsim/")[-1]
+    return [f"{path}:{start + i}" for i, ln in enumerate(lines) if "lax.cond(" in ln and calling in ln]
+
+
 def frame_weights(built):
     """weight(source, branches) for the scenario: how often each branch of a conditional runs."""
     import numpy as np
@@ -197,12 +208,18 @@ def frame_weights(built):
     ascent = p.lgc is not None and float(p.lgc.program) > 1.5     # ascent, rendezvous (from lift-off)
     noise = bool(np.any(np.asarray(p.imu.gyro.angle_random_walk_rad_per_rts) != 0.0)
                  | np.any(np.asarray(p.imu.accel.velocity_random_walk_mps_per_rts) != 0.0))
-    # (file, function) of the conditional's source -> (runs every N frames of its caller)
-    periodic = {"lgc/computer.py:650": lgc_every, "lgc/computer.py:662": dap_every,
-                "sim/sensors.py": lgc_every, "sim/step.py:88": lgc_every, "sim/step.py:92": lgc_every,
-                "sim/step.py:122": lgc_every}
-    rare = ("lgc/computer.py:411",)               # the guidance's (re)initialisation: PDI, throttle-up
-    by_law = ("lgc/descent_flown.py:416", "lgc/descent_flown.py:424")    # the law's branch (false: seed)
+    from lemsim.lgc import computer, descent_flown
+    from lemsim.pgns import imu
+    from lemsim.sim import sensors, step
+
+    after = _conds(computer.lgc_after_cycle)           # the DOI program, the ascent program, the DAP
+    # source of the conditional (file:line) -> its working branch runs every N frames of its caller
+    periodic = {k: lgc_every for k in _conds(step.lgc_sampling) + _conds(step.frame_rest)
+                + _conds(sensors.landing_radar_read)}
+    periodic[after[2]] = dap_every
+    rare = tuple(_conds(computer._lgc_cycle, "_initialize"))  # the guidance's (re)initialisation: PDI, throttle-up
+    by_law = tuple(_conds(descent_flown.select_cycle))  # the law's branch (false: seed)
+    flagged = ((after[0], doi), (after[1], ascent), (_conds(imu._noise)[0], noise))
 
     def weight(src, sizes):
         """Weights of a conditional's branches (false first), from its source and branch sizes."""
@@ -213,7 +230,7 @@ def frame_weights(built):
             return [1.0, 0.0]
         if src.startswith(by_law):
             return [1.0 - law, float(law)]
-        for key, on in (("lgc/computer.py:652", doi), ("lgc/computer.py:654", ascent), ("pgns/imu.py:437", noise)):
+        for key, on in flagged:
             if src.startswith(key) and len(sizes) == 2:  # the DOI and ascent frames, the IMU noise draws
                 return [0.0, 1.0] if on else [1.0, 0.0]
         big = max(range(len(sizes)), key=lambda i: sizes[i])

@@ -436,7 +436,7 @@ def test_flown_throttle_recovery_time(flown):
 @pytest.mark.xfail(strict=True, reason=(
     "measured +720 s (Apollo 11 +754.9 s, −4.6 %; bound ±22.6 s): from 410 ft to touchdown we take 132 s "
     "(+588 → +720 s), Armstrong's manual P66 138 s (+617 → +754.9 s), so the P66 stand-in is not the cause; "
-    "the LEM reaches 410 ft 29 s early because P63 ends early and low (high gate +496 s at 6,777 ft, "
+    "the LEM reaches 410 ft 29 s early because P63 ends early and low (high gate +496 s at 6,786 ft, "
     "Apollo 11 +507 s at 7,129 ft), the same thrust-to-mass sensitivity as the throttle recovery "
     "(docs/descent_derivation.md §9.7)"))
 def test_flown_touchdown_time(flown):

@@ -169,9 +169,9 @@ def test_trim_command_points_the_thrust_through_the_cg():
     check()
 
 
-def test_held_forces_give_each_stages_torque_about_its_own_cg():
+def test_held_forces_give_the_torque_about_a_cg():
     """The frame's engine forces are summed once about the body origin (``held_forces``) and
-    each RK4 stage takes the torque about its CG from them (``about_cg``): against the per-jet
+    the torque about a CG follows from them (``about_cg``): against the per-jet
     sum Σ (r_j − c) × F_j + (r_pivot − c) × F_dps written out here in numpy, for random duties,
     gimbal angles and CGs, and with a dry tank's engine switched off."""
     from lemsim.vehicle import propulsion as prop
@@ -199,3 +199,63 @@ def test_held_forces_give_each_stages_torque_about_its_own_cg():
                                                 / float(pp.dps_exhaust_velocity_mps), rel=1e-14)
         assert float(rcs_flow) == pytest.approx(rcs_on * float(pp.rcs_thrust_n) * duty.sum()
                                                 / float(pp.rcs_exhaust_velocity_mps), rel=1e-12)
+
+
+def test_a_step_with_the_cg_and_inertia_held_stays_within_the_held_torques_bound():
+    """``rk4_step`` holds the CG and inertia at the step's start (the module docstring's bound:
+    the torque it misses is the thrust times the CG's move in half a frame). Against RK4 with
+    every stage's own mass properties (written out here): 20 s of full throttle at the 6° gimbal
+    limit with eight jets firing, down to 600 kg of DPS propellant (where the CG moves fastest),
+    the body rate and attitude differ by less than that torque's effect over the burn,
+    δω ≤ τ T / I and δθ ≤ τ T² / (2 I), and the position by less than the thrust turned by that
+    angle, δr ≤ a τ T⁴ / (24 I); the propellant is the same."""
+    from lemsim.vehicle import propulsion as prop
+
+    mass_p, pp = MassParams.default(), PropulsionParams.default()
+    s0 = dataclasses.replace(_free_state([0.01, -0.02, 0.005]), dps_propellant_kg=jnp.asarray(890.0))
+    duty = jnp.asarray(np.r_[np.ones(8), np.zeros(8)] * 0.3)
+    c = dataclasses.replace(_NO_CONTROL, dps_thrust_fraction=jnp.asarray(0.925),
+                            dps_gimbal_rad=jnp.array([6.0, 0.0]) * np.pi / 180.0, rcs_duty=duty)
+    grav = spherical_gravity()
+    dt, n = 0.05, 400
+    held = prop.held_forces(pp, c.dps_thrust_fraction, c.dps_gimbal_rad, c.aps_on, c.rcs_duty, c.staged)
+
+    def own(st):
+        mp = mass_properties(mass_p, st.dps_propellant_kg, st.aps_propellant_kg, st.rcs_propellant_kg, 0.0)
+        return dynamics.derivatives(st, prop.about_point(held, mp.cg_m), 0.0, mass_p, grav, None, mp)
+
+    def reference(st, _):
+        ax = lambda a, k, x: jax.tree_util.tree_map(lambda xi, ki: xi + a * ki, x, k)  # noqa: E731
+        k1 = own(st)
+        k2 = own(ax(0.5 * dt, k1, st))
+        k3 = own(ax(0.5 * dt, k2, st))
+        k4 = own(ax(dt, k3, st))
+        new = jax.tree_util.tree_map(lambda x, a, b, cc, d: x + dt / 6.0 * (a + 2 * b + 2 * cc + d),
+                                     st, k1, k2, k3, k4)
+        return dataclasses.replace(new, attitude_q=frames.quat_normalize(new.attitude_q)), None
+
+    def held_step(st, _):
+        return dynamics.rk4_step(st, c, mass_p, pp, grav, dt), None
+
+    run_n = jax.jit(lambda f, s: jax.lax.scan(f, s, None, length=n)[0], static_argnums=0)
+    a, b = run_n(held_step, s0), run_n(reference, s0)
+    assert float(a.dps_propellant_kg) < 600.0
+    # the bound: thrust × (the CG's move in half a frame), with the CG's rate at the end of the burn
+    mp_end = mass_properties(mass_p, a.dps_propellant_kg, a.aps_propellant_kg, a.rcs_propellant_kg, 0.0)
+    flow = float(held.dps_flow)
+    mp_next = mass_properties(mass_p, a.dps_propellant_kg - flow * dt, a.aps_propellant_kg,
+                              a.rcs_propellant_kg, 0.0)
+    move = float(jnp.linalg.norm(mp_next.cg_m - mp_end.cg_m))
+    thrust = float(jnp.linalg.norm(held.force_dps)) + float(jnp.sum(jnp.linalg.norm(held.force_rcs)))
+    tau = thrust * 0.5 * move
+    i_min = float(jnp.min(jnp.linalg.eigvalsh(mp_end.inertia_kgm2)))
+    t_burn = n * dt
+    dw = float(jnp.linalg.norm(a.omega_body_radps - b.omega_body_radps))
+    dq = float(jnp.linalg.norm(a.attitude_q - b.attitude_q))       # ≈ half the angle for small angles
+    assert dw <= tau * t_burn / i_min, (dw, tau * t_burn / i_min)
+    assert 2.0 * dq <= 0.5 * tau * t_burn ** 2 / i_min, (2 * dq, 0.5 * tau * t_burn ** 2 / i_min)
+    # the thrust direction turned by that attitude difference, θ(t) ≤ τ t² / (2 I), integrated twice
+    accel = thrust / float(mp_end.mass_kg)
+    dr = float(jnp.linalg.norm(a.position_m - b.position_m))
+    assert dr <= accel * tau * t_burn ** 4 / (24.0 * i_min), (dr, accel * tau * t_burn ** 4 / (24.0 * i_min))
+    assert float(a.dps_propellant_kg) == pytest.approx(float(b.dps_propellant_kg), rel=1e-13)

@@ -4,6 +4,7 @@ central finite differences of single runs, on a short powered hop to touchdown."
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from mc_scenarios import hop  # noqa: E402
 from lemsim.analysis import sensitivity as sens  # noqa: E402
 from lemsim.analysis.summary import summarize  # noqa: E402
 from lemsim.sim import scenario  # noqa: E402
+from lemsim.world import moon  # noqa: E402
 from lemsim.sim.run import run  # noqa: E402
 
 #: (variable, finite-difference step): small enough that the contact stays in its frame
@@ -136,7 +138,15 @@ def test_the_check_sets_the_runs_slopes_beside_the_derivative(hop_jacobian):
     c = dcheck.check(built, result, np.array([h for _, h in STEPS]))
     rows = [result.figures.index(f) for f in PATHWISE]
     linear = np.abs(c.jacobian) @ (dcheck.SCATTER_STEP * c.steps)
-    assert np.all(c.scatter[rows] <= 2.0 * linear[rows] + 1e-12 * (1.0 + np.abs(c.values[rows]))), (c.scatter, linear)
+    # and the runs' rounding: the position, 1.7e6 m from the Moon's centre, is resolved to one ulp
+    # (2.3e-10 m), which the contact's interpolation turns into ulp / ḣ of touchdown time and
+    # ulp / R of latitude and longitude (four ulps)
+    ulp = 4.0 * np.spacing(moon.RADIUS_M)
+    v_down = abs(c.values[result.figures.index("touchdown_vertical_speed_mps")])
+    rounding = 1e-12 * (1.0 + np.abs(c.values[rows]))
+    rounding[:3] += [ulp / v_down, math.degrees(ulp / moon.RADIUS_M), math.degrees(ulp / moon.RADIUS_M)]
+    assert PATHWISE[:3] == ["touchdown_time_s", "touchdown_latitude_deg", "touchdown_longitude_deg"]
+    assert np.all(c.scatter[rows] <= 2.0 * linear[rows] + rounding), (c.scatter, linear, rounding)
     assert all(c.flags[i][j] == "" for i in rows for j in range(len(STEPS))), c.table()
     name, h = STEPS[3]                                                   # mass.descent_dry_kg
     fd = (_figures(built, name, h) - _figures(built, name, -h)) / (2.0 * h)

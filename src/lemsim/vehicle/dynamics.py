@@ -14,15 +14,20 @@ Rotational motion (sheet C stand-in, Euler's equations, the seed's references 23
     I ω̇ = τ_B − ω × (I ω)            ω = p î_B + q ĵ_B + r k̂_B         (C-11)
 
 with attitude as a quaternion (``frames.quat_derivative``), renormalised after each step, from
-which the body-from-M matrix g_ij (D-40) follows. The slowly varying inertia is held constant
-within one step (the İω term of a variable-mass body is neglected; it is below 1e-4 of the
-torques here). Propellant masses are integrated with the state, so thrust/mass is exact to the
-integrator's order over a burn.
+which the body-from-M matrix g_ij (D-40) follows. The slowly varying CG and inertia are held at
+their values at the start of the step (the İω term of a variable-mass body is neglected; it is
+below 1e-4 of the torques here): at the DPS's full throttle (14.6 kg/s) the CG moves 0.03–0.14 mm
+a 50-ms frame, almost all along the thrust axis (0.0005–0.002 mm across it), and the inertia by
+4–12 · 10⁻⁵ of itself. The torque the held CG misses, over a step on average, is at most
+0.04 N m for the DPS at zero gimbal angle (0.3 N m at its 6° limit) and 0.03 N m per jet, against
+the hundreds of N m of a centimetre's CG offset under the DPS. Propellant masses are integrated with the state and each stage takes its
+own mass, so thrust/mass is exact to the integrator's order over a burn.
 
 One RK4 step per base frame; forces are held over the frame (zero-order hold of the
 controls, as the simulator's frame-synchronous computer did): the engines' body-axis forces and
-their moments about the body origin are formed once a frame (``propulsion.held_forces``), and
-each stage takes the torque about its own CG from them (``propulsion.about_cg``).
+their moments about the frame's CG are formed once a frame (``propulsion.held_forces``,
+``propulsion.about_point``), and each stage sums them with its propellant-left switches
+(``propulsion.engine_sums``).
 """
 
 from __future__ import annotations
@@ -75,22 +80,25 @@ def at_rest_on_the_moon(position_s_m, body_from_s, s_from_m, omega_m_radps):
     return pos, jnp.cross(omega_m_radps, pos), dcm_to_quat(g), g @ omega_m_radps
 
 
-def derivatives(s: RigidState, held: prop.HeldForces, staged, mass_p, gravity: GravityParams, s_from_m=None):
-    """Time derivative of the rigid state, with the frame's held engine forces ``held``
-    (``propulsion.held_forces`` of the frame's controls; an engine whose tank is dry gives none)
-    and the Moon's orientation ``s_from_m`` at this instant (None: a Moon fixed in M);
-    ``mass_p`` is the mass model's parts or their ``mass.MassTable``."""
-    mp = mass_model.mass_properties(mass_p, s.dps_propellant_kg, s.aps_propellant_kg,
-                                    s.rcs_propellant_kg, staged)
+def derivatives(s: RigidState, loads: prop.HeldForces, staged, mass_p, gravity: GravityParams, s_from_m,
+                frame_mass: mass_model.MassProperties):
+    """Time derivative of the rigid state, with the frame's held engine forces ``loads``, their
+    moments about the frame's CG (``propulsion.about_point`` of ``propulsion.held_forces``; an
+    engine whose tank is dry gives none), the CG and inertia of ``frame_mass`` (the frame's
+    start, held over the step) and the Moon's orientation ``s_from_m`` at this instant (None: a
+    Moon fixed in M); the mass is this state's own. ``mass_p`` is the mass model's parts or their
+    ``mass.MassTable``."""
+    mass = mass_model.total_mass(mass_p, s.dps_propellant_kg, s.aps_propellant_kg, s.rcs_propellant_kg, staged)
     have_dps = (s.dps_propellant_kg > 0.0).astype(jnp.float64)
     have_aps = (s.aps_propellant_kg > 0.0).astype(jnp.float64)
     have_rcs = (s.rcs_propellant_kg > 0.0).astype(jnp.float64)
-    force_b, torque_b, dps_flow, aps_flow, rcs_flow = prop.about_cg(held, mp.cg_m, have_dps, have_aps, have_rcs)
+    force_b, torque_b, dps_flow, aps_flow, rcs_flow = prop.engine_sums(loads, have_dps, have_aps, have_rcs)
     g = quat_to_dcm(s.attitude_q)
-    accel = gravity_m(gravity, s.position_m, s_from_m) + matvec3(g.T, force_b) / mp.mass_kg
+    accel = gravity_m(gravity, s.position_m, s_from_m) + matvec3(g.T, force_b) / mass
     w = s.omega_body_radps
-    iw = matvec3(mp.inertia_kgm2, w)
-    wdot = solve3(mp.inertia_kgm2, torque_b - jnp.cross(w, iw))
+    inertia = frame_mass.inertia_kgm2
+    iw = matvec3(inertia, w)
+    wdot = solve3(inertia, torque_b - jnp.cross(w, iw))
     return RigidState(
         position_m=s.velocity_mps,
         velocity_mps=accel,
@@ -112,17 +120,24 @@ def _leaves(s: RigidState):
 
 
 def rk4_step(s: RigidState, c: Controls, mass_p, prop_p, gravity: GravityParams, dt,
-             moon: MoonRotation | None = None, t_s=0.0, held: prop.HeldForces | None = None) -> RigidState:
+             moon: MoonRotation | None = None, t_s=0.0, held: prop.HeldForces | None = None,
+             frame_mass: mass_model.MassProperties | None = None) -> RigidState:
     """One classical Runge–Kutta step from time ``t_s`` (the gravity field turns with ``moon``;
     None: a Moon fixed in M); the quaternion is renormalised afterwards. ``held``: the frame's
-    ``propulsion.held_forces`` of ``c`` when the caller has them already."""
+    ``propulsion.held_forces`` of ``c``, and ``frame_mass``: the mass properties of ``s``, when
+    the caller has them already. The CG and inertia are the step's start values (module
+    docstring); the mass, the propellant flows and gravity are each stage's own."""
     if moon is None:
         a0 = a_half = a1 = None
     else:                                   # the Moon's orientation at the three RK4 times
         a0, a_half, a1 = (s_from_m_at(moon, t) for t in (t_s, t_s + 0.5 * dt, t_s + dt))
     if held is None:
         held = prop.held_forces(prop_p, c.dps_thrust_fraction, c.dps_gimbal_rad, c.aps_on, c.rcs_duty, c.staged)
-    f = lambda st, a: derivatives(st, held, c.staged, mass_p, gravity, a)  # noqa: E731
+    if frame_mass is None:
+        frame_mass = mass_model.mass_properties(mass_p, s.dps_propellant_kg, s.aps_propellant_kg,
+                                                s.rcs_propellant_kg, c.staged)
+    loads = prop.about_point(held, frame_mass.cg_m)
+    f = lambda st, a: derivatives(st, loads, c.staged, mass_p, gravity, a, frame_mass)  # noqa: E731
     k1 = f(s, a0)
     k2 = f(_axpy(0.5 * dt, k1, s), a_half)
     k3 = f(_axpy(0.5 * dt, k2, s), a_half)

@@ -111,6 +111,18 @@ def mass_table(p: MassParams) -> MassTable:
                      centroid_m=jnp.stack(centroids), unit_inertia_m2=jnp.stack(unit))
 
 
+def _group_masses(tab: MassTable, dps_kg, aps_kg, rcs_kg, staged):
+    keep_descent = 1.0 - staged
+    return jnp.stack([keep_descent * tab.descent_dry_kg, tab.ascent_dry_kg,
+                      keep_descent * jnp.maximum(dps_kg, 0.0), jnp.maximum(aps_kg, 0.0), jnp.maximum(rcs_kg, 0.0)])
+
+
+def total_mass(p: MassParams | MassTable, dps_kg, aps_kg, rcs_kg, staged):
+    """The mass of :func:`mass_properties` alone (the same sum, so the same value to the bit)."""
+    tab = p if isinstance(p, MassTable) else mass_table(p)
+    return ordered_sum(_group_masses(tab, dps_kg, aps_kg, rcs_kg, staged))
+
+
 def mass_properties(p: MassParams | MassTable, dps_kg, aps_kg, rcs_kg, staged) -> MassProperties:
     """Mass, CG and inertia about the CG for the given propellant loads (sheet I stand-in).
 
@@ -125,9 +137,7 @@ def mass_properties(p: MassParams | MassTable, dps_kg, aps_kg, rcs_kg, staged) -
     rounds as its runs one by one.
     """
     tab = p if isinstance(p, MassTable) else mass_table(p)
-    keep_descent = 1.0 - staged
-    m = jnp.stack([keep_descent * tab.descent_dry_kg, tab.ascent_dry_kg,
-                   keep_descent * jnp.maximum(dps_kg, 0.0), jnp.maximum(aps_kg, 0.0), jnp.maximum(rcs_kg, 0.0)])
+    m = _group_masses(tab, dps_kg, aps_kg, rcs_kg, staged)
     mass = ordered_sum(m)
     cg = ordered_sum(m[:, None] * tab.centroid_m) / mass
     inertia_o = ordered_sum(m[:, None, None] * tab.unit_inertia_m2)

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from lemsim.numerics import ordered_sum
-from lemsim.pytree import pytree_dataclass
+from lemsim.pytree import pytree_dataclass, replace
 from lemsim.units import DEG, G0, LBF
 
 Array = jnp.ndarray
@@ -275,15 +275,27 @@ def held_forces(p: PropulsionParams, dps_thrust_fraction, dps_gimbal, aps_on, rc
         rcs_flow=ordered_sum(f_jets) / p.rcs_exhaust_velocity_mps)
 
 
+def about_point(h: HeldForces, c_m) -> HeldForces:
+    """The held forces with each engine's moment taken about the body point ``c_m`` instead of
+    the origin: Σ (r − c) × F = Σ r × F − c × Σ F."""
+    return replace(h, moment_dps=h.moment_dps - jnp.cross(c_m, h.force_dps),
+                   moment_aps=h.moment_aps - jnp.cross(c_m, h.force_aps),
+                   moment_rcs=h.moment_rcs - jnp.cross(c_m, h.force_rcs))
+
+
+def engine_sums(h: HeldForces, dps=1.0, aps=1.0, rcs=1.0):
+    """(force_b, torque_b about the point ``h``'s moments are about, dps_flow, aps_flow,
+    rcs_flow), each engine scaled by its factor (the dynamics' propellant-left switches: 0 once a
+    tank is dry)."""
+    return (dps * h.force_dps + aps * h.force_aps + rcs * h.force_rcs,
+            dps * h.moment_dps + aps * h.moment_aps + rcs * h.moment_rcs,
+            dps * h.dps_flow, aps * h.aps_flow, rcs * h.rcs_flow)
+
+
 def about_cg(h: HeldForces, cg_m, dps=1.0, aps=1.0, rcs=1.0):
     """(force_b, torque_b about ``cg_m``, dps_flow, aps_flow, rcs_flow) of the held forces, each
-    engine scaled by its factor (the dynamics' propellant-left switches: 0 once a tank is dry)."""
-    def part(k, f, m):
-        return k * f, k * (m - jnp.cross(cg_m, f))
-    fd, td = part(dps, h.force_dps, h.moment_dps)
-    fa, ta = part(aps, h.force_aps, h.moment_aps)
-    fr, tr = part(rcs, h.force_rcs, h.moment_rcs)
-    return fd + fa + fr, td + ta + tr, dps * h.dps_flow, aps * h.aps_flow, rcs * h.rcs_flow
+    engine scaled by its factor: :func:`engine_sums` of :func:`about_point`."""
+    return engine_sums(about_point(h, cg_m), dps, aps, rcs)
 
 
 def forces_and_torques(p: PropulsionParams, cg_m, dps_thrust_fraction, dps_gimbal, aps_on,
