@@ -249,3 +249,54 @@ def test_a_sampling_frame_drives_the_rendezvous_radar_antenna_once():
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-15)
     assert any(not np.array_equal(np.asarray(b), np.asarray(c)) for b, c in
                zip(jax.tree_util.tree_leaves(once), jax.tree_util.tree_leaves(s.sensors.rr_state)))
+
+
+def test_a_run_flies_no_record_after_its_end_and_a_batch_holds_each_member_there():
+    """``sim.run.records_to_end``: once a record meets an end condition the run flies no further
+    records, so ``run`` returns the state of its touchdown record (its frame counter too), not the
+    chunk's end; in a batch whose members touch down in different records (two in one chunk, one in
+    the next, flown with the first two marked ended) each member holds there, its state equal to its
+    run alone bit for bit (but the frame counter the batch shares), its codes naming its own
+    touchdown record and its held records repeating it."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from mc_scenarios import hop
+
+    from lemsim.sim.run import END_TOUCHDOWN, batch_chunk_function, split_batch, stops_of
+
+    builts = [scenario.build(scenario.parse(hop(sink_mps=v, duration_s=30.0))) for v in (1.0, 1.3, 1.6)]
+    cfg = builts[0].config                              # 10 records a second, 50 to a chunk
+    singles = []
+    for b in builts:
+        s_end, reason, tel = run(b.params, b.state, cfg)
+        assert reason == "touchdown"
+        assert int(s_end.frame) == int(tel["frame"][-1])
+        assert int(s_end.frame) % (cfg.records_per_chunk * cfg.frames_per_record) != 0    # not a chunk's end
+        singles.append(s_end)
+    stack = lambda *x: jnp.stack(x)  # noqa: E731
+    p, batched = split_batch(jax.tree_util.tree_map(stack, *[b.params for b in builts]))
+    sb = jax.tree_util.tree_map(stack, *[b.state for b in builts])
+    sb = replace(sb, frame=sb.frame[0])
+    fn = batch_chunk_function(cfg.frames_per_record, cfg.records_per_chunk, batched)
+    ended = np.zeros(3, bool)
+    codes, tels = [], []
+    while not ended.all():
+        assert len(codes) < 6
+        sb, tel, ends = fn.to_end(p, sb, Inputs.none(), stops_of(cfg), ended)
+        ended |= np.any(np.asarray(ends) > 0, axis=1)
+        codes.append(np.asarray(ends))
+        tels.append({k: np.asarray(v) for k, v in tel.items()})
+    codes = np.concatenate(codes, axis=1)
+    t_frame = np.concatenate([t["frame"] for t in tels], axis=1)
+    x_pos = np.concatenate([t["true.position_x_m"] for t in tels], axis=1)
+    k_end = [int(np.nonzero(codes[i])[0][0]) for i in range(3)]
+    assert all(codes[i, k_end[i]] == END_TOUCHDOWN and np.count_nonzero(codes[i]) == 1 for i in range(3))
+    rpc = cfg.records_per_chunk                         # two end in one chunk, one in a later one
+    assert len(set(k_end)) == 3 and len({k // rpc for k in k_end}) == 2, k_end
+    for i in range(3):
+        assert int(t_frame[i, k_end[i]]) == int(singles[i].frame)      # the single run ended there
+        assert np.all(x_pos[i, k_end[i]:] == x_pos[i, k_end[i]])      # held after it
+        for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(singles[i]), jax.tree_util.tree_leaves(sb)):
+            if jax.tree_util.keystr(path) != ".frame":
+                assert np.array_equal(np.asarray(a), np.asarray(b)[i], equal_nan=True), (i, jax.tree_util.keystr(path))

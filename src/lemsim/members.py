@@ -33,6 +33,11 @@ def members_axis(name: str):
         _AXIS.reset(token)
 
 
+def in_batch() -> bool:
+    """Whether a batch is being traced (static)."""
+    return _AXIS.get() is not None
+
+
 def any_member(pred):
     """``pred`` (a boolean scalar) where no batch is being traced; in a batch, whether it holds
     for any member (the same, unbatched value for all)."""

@@ -36,7 +36,7 @@ import numpy as np
 from lemsim.analysis.summary import end_reason, summarize
 from lemsim.pytree import dotted
 from lemsim.sim import dispersions as disp
-from lemsim.sim.run import batch_chunk_function, batch_initial_telemetry, chunk_function
+from lemsim.sim.run import END_REASONS, batch_chunk_function, batch_initial_telemetry, chunk_function, stops_of
 from lemsim.sim.state import Inputs
 from lemsim.sim.step import telemetry
 
@@ -159,20 +159,18 @@ def run_indices(built, indices, telemetry_stride: int = 0,
             reason[i] = "non-finite"              # the t = 0 record is kept, as in a single run
             s0_np = jax.device_get(s) if s0_np is None else s0_np
             final_state[i] = s0_np
-    was_landed = first["true.landed"] > 0.5
+    stops = stops_of(cfg)
     done = 0
     while len(reason) < n and done < end_record:
         s_start = s
-        s, tel = fn(p, s, u)
+        ended = np.array([i in reason for i in range(n)])
+        s, tel, ends = fn.to_end(p, s, u, stops, ended)
         tel = {k: np.asarray(v) for k, v in tel.items()}
+        ends = np.asarray(ends)
         m = min(rpc, end_record - done)
         finite = np.ones((n, rpc), dtype=bool)
         for v in tel.values():
             finite &= np.isfinite(v)
-        landed = tel["true.landed"] > 0.5
-        touchdown = landed & ~np.concatenate([was_landed[:, None], landed[:, :-1]], axis=1)
-        prop_out = (tel["dps.propellant_kg"] <= 0.0) & (tel["dps.throttle_command"] > 0.0)
-        stop_here = (touchdown & cfg.stop_on_touchdown) | (prop_out & cfg.stop_on_propellant_out)
         ended_now = []
         start_np = end_np = None
         for i in range(n):
@@ -184,10 +182,10 @@ def run_indices(built, indices, telemetry_stride: int = 0,
                 cut = int(np.argmin(finite[i, :m]))   # the records before the first bad one
                 why = "non-finite"
             else:
-                hits = np.nonzero(stop_here[i, :m])[0]
+                hits = np.nonzero(ends[i, :m])[0]
                 if hits.size:
                     cut = int(hits[0]) + 1
-                    why = "touchdown" if touchdown[i, hits[0]] else "DPS propellant out"
+                    why = END_REASONS[int(ends[i, hits[0]])]
                 elif done + m >= end_record:
                     why = "end time"
             if cut:
@@ -204,12 +202,11 @@ def run_indices(built, indices, telemetry_stride: int = 0,
                 if why == "non-finite":           # the last state known good: the chunk's start
                     start_np = jax.device_get(s_start) if start_np is None else start_np
                     final_state[i] = start_np
-                else:                             # the chunk's end, as a single run ends
+                else:                             # held at its end record, as a single run ends
                     end_np = jax.device_get(s) if end_np is None else end_np
                     final_state[i] = end_np
                 if i < len(wanted):
                     ended_now.append(end_reason(why, _touchdown_figures(final_state[i].touchdown, i)))
-        was_landed = landed[:, -1]
         done += m
         if progress is not None and ended_now:
             progress(ended_now)

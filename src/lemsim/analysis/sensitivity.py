@@ -323,52 +323,45 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
     """The Jacobian of ``FIGURES`` w.r.t. the ``wrt_spec`` variables through the whole run of
     ``built`` (the end conditions of ``sim.run.run``)."""
     from lemsim.analysis.summary import end_reason
-    from lemsim.sim.run import NonFiniteError
+    from lemsim.sim.run import END_REASONS, NonFiniteError, stops_of
 
     p, s, cfg = built.params, built.state, built.config
     wrt = parse_wrt(wrt_spec, p, s)
     pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff = tangent_sets(p, s, wrt)
     tp = _pick(_tangents(p, wrt, "params"), p_diff)
     ts = _pick(_tangents(s, wrt, "state"), s_diff)
-    # chunks of at most CHUNK_RECORDS records: the run is pushed forward to its chunk's end after the
-    # touchdown, which costs the tangents too (the built-ins' 50 records are kept)
+    # chunks of at most CHUNK_RECORDS records (the built-ins' 50 are kept); no record is pushed
+    # forward after the end (sim.run.records_to_end)
     rpc = min(cfg.records_per_chunk, CHUNK_RECORDS)
     jvp_chunk = _jvp_chunk_fn(cfg.frames_per_record, rpc, p_def, p_mask, s_def, s_mask, p_diff, s_diff)
     record_dt = cfg.frames_per_record * float(p.dt_s)
     end_record = int(round(cfg.duration_s / record_dt))
     done = 0
     reason = "end time"
-    from lemsim.sim.run import initial_telemetry
-
-    first = {k: np.asarray(v) for k, v in initial_telemetry(p, s).items()}
-    was_landed = bool(first["true.landed"] > 0.5)
+    stops = stops_of(cfg)
     cut = None
     tel = tel_tan = None
     flow_before = 0.0                          # the DPS flow of the record before the contact
     while done < end_record:
-        (sf, tel), (ts, tel_tan), (si, tel_i) = jvp_chunk(pf, pi, sf, si, tp, ts)
+        (sf, tel), (ts, tel_tan), (si, tel_i) = jvp_chunk(pf, pi, sf, si, stops, tp, ts)
         tel_np = {k: np.asarray(v) for k, v in tel.items()}
         n = min(rpc, end_record - done)
         finite = tel_np["finite"] > 0.5
         if not finite[:n].all():
             raise NonFiniteError(int(np.asarray(tel_i["frame"])[int(np.argmin(finite[:n]))]),
                                  float(tel_np["time_s"][int(np.argmin(finite[:n]))]), [])
-        landed = tel_np["true.landed"] > 0.5
-        touchdown = landed & ~np.concatenate([[was_landed], landed[:-1]])
-        prop_out = (tel_np["dps.propellant_kg"] <= 0.0) & (tel_np["dps.throttle_command"] > 0.0)
-        stop_here = (touchdown & cfg.stop_on_touchdown) | (prop_out & cfg.stop_on_propellant_out)
-        hits = np.nonzero(stop_here[:n])[0]
+        ends = np.asarray(tel_i["end"])
+        hits = np.nonzero(ends[:n])[0]
         cut = n
         done += n
         if progress is not None:
             progress(min(done * record_dt, cfg.duration_s))
         if hits.size:
             cut = int(hits[0]) + 1
-            reason = "touchdown" if touchdown[hits[0]] else "DPS propellant out"
+            reason = END_REASONS[int(ends[hits[0]])]
             if cut >= 2:
                 flow_before = float(tel_np["dps.flow_kgps"][cut - 2])
             break
-        was_landed = bool(landed[n - 1])
         flow_before = float(tel_np["dps.flow_kgps"][n - 1])
     if tel is None:
         raise ValueError("the run is shorter than one record: nothing to differentiate")
@@ -425,59 +418,62 @@ END_CHANNELS = ("time_s", "frame", "true.landed", "dps.propellant_kg", "dps.thro
 
 
 def end_check_chunk(frames_per_record: int, records_per_chunk: int):
-    """``sim.run.chunk_function``'s scan with only the channels the end conditions need (the
-    full telemetry's visual and IMU channels would be pushed forward for nothing), plus a flag
-    of a non-finite rigid-body state (the full run checks every channel)."""
+    """``sim.run.chunk_function``'s scan (``sim.run.records_to_end``: no records flown after the
+    end) with only the channels the end conditions need (the full telemetry's visual and IMU
+    channels would be pushed forward for nothing), plus a flag of a non-finite rigid-body state
+    (the full run checks every channel)."""
+    from lemsim.sim.run import records_to_end
     from lemsim.sim.state import time_s
     from lemsim.sim.step import advance
     from lemsim.vehicle import propulsion as prop
 
     u = Inputs.none()
 
-    def record(p, s):
-        s = advance(p, s, u, frames_per_record)
+    def observe(p, s):
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(s.lem)]))
-        return s, {"time_s": time_s(p, s), "frame": s.frame, "true.landed": s.landed,
-                   "dps.propellant_kg": s.lem.dps_propellant_kg,
-                   "dps.throttle_command": s.dps_throttle_command * s.dps_on,
-                   "dps.flow_kgps": jax.lax.stop_gradient(prop.forces_and_torques(
-                       p.propulsion, jnp.zeros(3), s.dps_throttle, jnp.zeros(2), 0.0, jnp.zeros(16),
-                       s.staged)[2]),
-                   "finite": finite.astype(jnp.float64)}
+        return {"time_s": time_s(p, s), "frame": s.frame, "true.landed": s.landed,
+                "dps.propellant_kg": s.lem.dps_propellant_kg,
+                "dps.throttle_command": s.dps_throttle_command * s.dps_on,
+                "dps.flow_kgps": jax.lax.stop_gradient(prop.forces_and_torques(
+                    p.propulsion, jnp.zeros(3), s.dps_throttle, jnp.zeros(2), 0.0, jnp.zeros(16),
+                    s.staged)[2]),
+                "finite": finite.astype(jnp.float64)}
 
-    def chunk(p, s):
-        return jax.lax.scan(lambda st, _: record(p, st), s, None, length=records_per_chunk)
+    def chunk(p, s, stops):
+        return records_to_end(lambda p, st, go: advance(p, st, u, frames_per_record, go), observe, p, s,
+                              records_per_chunk, stops, False)
 
     return chunk
 
 
 @functools.lru_cache(maxsize=8)
 def _jvp_chunk_fn(frames_per_record: int, records_per_chunk: int, p_def, p_mask, s_def, s_mask, p_diff, s_diff):
-    """jit(p floats, p ints, s floats, s ints, K param tangents, K state tangents) ->
+    """jit(p floats, p ints, s floats, s ints, stops, K param tangents, K state tangents) ->
     (s floats, float telemetry), (K s-float tangents, K propellant tangents), (s ints, integer
-    telemetry): the chunk pushed forward along every direction at once. Tangents only for the
-    float leaves ``p_diff`` / ``s_diff`` select (``_nonzero_state``); the others are constants."""
+    telemetry with the records' end codes under "end"): the chunk pushed forward along every
+    direction at once. Tangents only for the float leaves ``p_diff`` / ``s_diff`` select
+    (``_nonzero_state``); the others are constants."""
     fn = end_check_chunk(frames_per_record, records_per_chunk)
 
-    def f(pd, pc, pi, sd, sc, si):
-        st, tel = fn(_merge(p_def, p_mask, _unpick(p_diff, pd, pc), pi),
-                     _merge(s_def, s_mask, _unpick(s_diff, sd, sc), si))
+    def f(pd, pc, pi, sd, sc, si, stops):
+        st, tel, ends = fn(_merge(p_def, p_mask, _unpick(p_diff, pd, pc), pi),
+                           _merge(s_def, s_mask, _unpick(s_diff, sd, sc), si), stops)
         floats, ints, _, _ = _split(st)
         tel_f = {k: v for k, v in tel.items() if _is_float(v) and k != "dps.propellant_kg"}
-        tel_i = {k: v for k, v in tel.items() if not _is_float(v)}
+        tel_i = {**{k: v for k, v in tel.items() if not _is_float(v)}, "end": ends}
         return ((_pick(floats, s_diff), {"dps.propellant_kg": tel["dps.propellant_kg"]}),
                 (ints, tel_i, _pick(floats, s_diff, False), tel_f))
 
-    def one(pf, pi, sf, si, tp_k, ts_k):
+    def one(pf, pi, sf, si, stops, tp_k, ts_k):
         pd, pc = _pick(pf, p_diff), _pick(pf, p_diff, False)
         sd, sc = _pick(sf, s_diff), _pick(sf, s_diff, False)
         (sd1, tel_d), tangent, (si1, tel_i, sc1, tel_f) = jax.jvp(
-            lambda a, b: f(a, pc, pi, b, sc, si), (pd, sd), (tp_k, ts_k), has_aux=True)
+            lambda a, b: f(a, pc, pi, b, sc, si, stops), (pd, sd), (tp_k, ts_k), has_aux=True)
         return (_unpick(s_diff, sd1, sc1), {**tel_f, **tel_d}), tangent, (si1, tel_i)
 
     # on disk by a key computed without tracing (lemsim.jitcache): a warm ``lemsim sensitivity``
     # does not trace the pushed-forward loop again (≈ 10 s)
-    return jitcache.jit(jax.vmap(one, in_axes=(None, None, None, None, 0, 0), out_axes=(None, 0, None)),
+    return jitcache.jit(jax.vmap(one, in_axes=(None, None, None, None, None, 0, 0), out_axes=(None, 0, None)),
                         name="lemsim.analysis.sensitivity.jvp_chunk",
                         static=(frames_per_record, records_per_chunk, str(p_def), p_mask, str(s_def), s_mask,
                                 p_diff, s_diff))

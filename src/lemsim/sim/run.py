@@ -2,9 +2,11 @@
 
 Inside a chunk the frames run as nested loops — outer over telemetry records, inner over the
 base frames of one record (``sim.step.advance``: with an LGC, segments from one of its sampling
-frames to the next) — so telemetry is computed only when it is kept. Between chunks the
-host streams the records to the recorder, advances the progress bar and checks the end
-conditions: end time, touchdown, DPS propellant exhausted, a stop request (SIGINT/SIGTERM,
+frames to the next) — so telemetry is computed only when it is kept. Each record carries its
+end code (:func:`end_code`: touchdown, DPS propellant exhausted), and a run that has ended
+flies no further records (:func:`records_to_end`). Between chunks the host streams the records
+to the recorder, advances the progress bar and ends the run: at the first end code, at the end
+time, on a stop request (SIGINT/SIGTERM,
 see :func:`stop_on_signals`: the run ends after the chunk in progress with reason
 ``"interrupted"``), and non-finite telemetry — the last re-runs the chunk frame by frame to
 name the frame and the first subsystem, in the step's order, that went bad; the records before
@@ -27,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from lemsim import jitcache
-from lemsim.members import members_axis
+from lemsim.members import any_member, in_batch, members_axis
 from lemsim.pytree import dotted
 from lemsim.sim.state import Inputs, SimParams, SimState
 from lemsim.sim.step import advance, step, telemetry
@@ -114,19 +116,63 @@ class RunConfig:
     stop_on_propellant_out: bool = True
 
 
+#: End codes of a record (``end_code``): the run goes on, it touched down, the DPS ran dry while
+#: commanded on.
+END_NONE, END_TOUCHDOWN, END_PROPELLANT = 0, 1, 2
+END_REASONS = {END_TOUCHDOWN: "touchdown", END_PROPELLANT: "DPS propellant out"}
+#: ``stops`` that end nothing (a chunk called without end conditions flies every record)
+NO_STOPS = np.zeros(2)
+
+
+def stops_of(cfg: RunConfig) -> np.ndarray:
+    """The chunk's ``stops`` argument: (stop at touchdown, stop when the DPS runs dry), 1 or 0."""
+    return np.array([float(cfg.stop_on_touchdown), float(cfg.stop_on_propellant_out)])
+
+
+def end_code(tel: dict, was_landed, stops):
+    """The end condition a record meets (``END_*``; traced): its touchdown — landed now, not in
+    the record before (``was_landed``) — or the DPS dry while commanded on, each where ``stops``
+    asks for it. The one rule for every run, batch and pushed-forward run."""
+    touchdown = (tel["true.landed"] > 0.5) & ~was_landed & (stops[0] > 0.5)
+    dry = (tel["dps.propellant_kg"] <= 0.0) & (tel["dps.throttle_command"] > 0.0) & (stops[1] > 0.5)
+    return jnp.where(touchdown, END_TOUCHDOWN, jnp.where(dry, END_PROPELLANT, END_NONE)).astype(jnp.int32)
+
+
+def records_to_end(advance_record: Callable, observe: Callable, p, s, length: int, stops, ended):
+    """``length`` records by ``lax.scan``: each ``advance_record(p, s, go) -> state`` (no frames
+    where ``go`` is false, ``sim.step.advance``), then ``observe(p, state) -> telemetry`` and its
+    :func:`end_code`. Once a run has ended (``ended``, or a code in this scan) it flies no more:
+    its state holds at its end record's, and its later records repeat that record (a batch whose
+    members have all ended flies no frame, :func:`lemsim.members.any_member`; one still flying
+    flies them all and the ended ones keep their held state, but for the frame counter, which a
+    batch shares). Returns (state, telemetry of (length,) arrays, codes)."""
+
+    def one(c, _):
+        st, done = c
+        st1 = advance_record(p, st, any_member(~done))
+        if in_batch():          # static; a single run that has ended flew no frame: nothing to hold
+            held = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), st, st1)
+            # the frame counter is the batch's clock (one for all members): it runs on
+            st1 = dataclasses.replace(held, frame=st1.frame)
+        tel = observe(p, st1)
+        code = jnp.where(done, END_NONE, end_code(tel, st.landed > 0.5, stops))
+        return (st1, done | (code > END_NONE)), (tel, code)
+
+    (s, _), (tel, codes) = jax.lax.scan(one, (s, jnp.asarray(ended, bool)), None, length=length)
+    return s, tel, codes
+
+
 @functools.lru_cache(maxsize=16)
 def _record_chunk(records_per_chunk: int) -> Callable:
-    """jit(params, state, inputs, frames) -> (state, telemetry of (records,) arrays): a chunk of
-    ``records_per_chunk`` records of ``frames`` base frames each. ``frames`` is an int32 array
-    argument, not a static one, so runs at different record rates (and the tests, which use
-    many) share one compiled chunk per record count."""
+    """jit(params, state, inputs, frames, stops, ended) -> (state, telemetry of (records,) arrays,
+    end codes): a chunk of ``records_per_chunk`` records of ``frames`` base frames each, ended by
+    ``stops`` (:func:`records_to_end`). ``frames`` is an int32 array argument, not a static one, so
+    runs at different record rates (and the tests, which use many) share one compiled chunk per
+    record count."""
 
-    def one_record(p, s, u, frames):
-        s = advance(p, s, u, frames)
-        return s, telemetry(p, s)
-
-    def chunk(p, s, u, frames):
-        return jax.lax.scan(lambda st, _: one_record(p, st, u, frames), s, None, length=records_per_chunk)
+    def chunk(p, s, u, frames, stops, ended):
+        return records_to_end(lambda p, st, go: advance(p, st, u, frames, go), telemetry, p, s, records_per_chunk,
+                              stops, ended)
 
     return chunk
 
@@ -136,36 +182,47 @@ _jitted_chunk = functools.lru_cache(maxsize=16)(
 
 
 class _Chunk:
-    """``fn(params, state, inputs)``: a compiled chunk with its frames per record bound."""
+    """``fn(params, state, inputs) -> (state, telemetry)``: a compiled chunk with its frames per
+    record bound, flying every record; :meth:`to_end` ends it as a run's end conditions say."""
 
     def __init__(self, fn: Callable, frames_per_record: int):
         self._fn = fn
         self.frames = np.int32(frames_per_record)
 
-    def __call__(self, *args):
-        return self._fn(*args, self.frames)
+    def __call__(self, p, s, u):
+        return self._fn(p, s, u, self.frames, NO_STOPS, self._none_ended(s))[:2]
 
-    def lower(self, *args):
-        return _Bound(self._fn.lower(*args, self.frames), self.frames)
+    def to_end(self, p, s, u, stops, ended=None):
+        """(state, telemetry, end codes (records,)): the runs that meet ``stops`` (``stops_of``)
+        fly no further; ``ended`` (a batch: per member) those that already have."""
+        return self._fn(p, s, u, self.frames, stops, self._none_ended(s) if ended is None else ended)
 
-    def start(self, *args) -> Callable[[], None]:
+    def _none_ended(self, s):
+        return np.zeros(np.shape(s.landed), bool)
+
+    def lower(self, p, s, u):
+        return _Bound(self._fn.lower(p, s, u, self.frames, NO_STOPS, self._none_ended(s)),
+                      (self.frames, NO_STOPS, self._none_ended(s)))
+
+    def start(self, p, s, u) -> Callable[[], None]:
         """Compile (or load) the chunk for these arguments in a background thread; returns the
         waiter (``jitcache.CachedFunction.start``)."""
-        return self._fn.start(*args, self.frames)
+        return self._fn.start(p, s, u, self.frames, NO_STOPS, self._none_ended(s))
 
 
 class _Bound:
-    """A lowered or compiled chunk with its frames per record bound: ``compile()`` and calls take
-    (params, state, inputs) as the chunk does; everything else is the wrapped object's."""
+    """A lowered or compiled chunk with its frames per record (and no end conditions) bound:
+    ``compile()`` and calls take (params, state, inputs) as the chunk does, and return (state,
+    telemetry); everything else is the wrapped object's."""
 
-    def __init__(self, obj, frames):
-        self._obj, self._frames = obj, frames
+    def __init__(self, obj, extra):
+        self._obj, self._extra = obj, extra
 
     def compile(self):
-        return _Bound(self._obj.compile(), self._frames)
+        return _Bound(self._obj.compile(), self._extra)
 
     def __call__(self, *args):
-        return self._obj(*args, self._frames)
+        return self._obj(*args, *self._extra)[:2]
 
     def __getattr__(self, name):
         return getattr(self._obj, name)
@@ -231,11 +288,12 @@ def _batch_size(s: SimState) -> int:
 def _jitted_batch_chunk(records_per_chunk: int, batched: frozenset) -> Callable:
     chunk = _record_chunk(records_per_chunk)
 
-    def run_members(p, s, u, frames):
+    def run_members(p, s, u, frames, stops, ended):
         p = _with_batch_axis(p, batched, _batch_size(s))
         pa, sa = batch_axes(p, s, batched)
         with members_axis("members") as name:
-            return jax.vmap(chunk, in_axes=(pa, sa, None, None), out_axes=(sa, 0), axis_name=name)(p, s, u, frames)
+            return jax.vmap(chunk, in_axes=(pa, sa, None, None, None, 0), out_axes=(sa, 0, 0),
+                            axis_name=name)(p, s, u, frames, stops, ended)
 
     # on disk by a key computed without tracing (lemsim.jitcache), as the single run's chunk: a warm
     # ``lemsim montecarlo`` neither traces nor lowers the vmapped loop
@@ -340,7 +398,7 @@ def run(p: SimParams, s: SimState, cfg: RunConfig, *, sink: Callable[[dict], Non
     chunk_ready()
     fn1 = None
     reason = "end time"
-    was_landed = bool(first["true.landed"][0] > 0.5)
+    stops = stops_of(cfg)
     while done_records < end_record:
         if stop is not None and stop():
             reason = "interrupted"
@@ -350,10 +408,10 @@ def run(p: SimParams, s: SimState, cfg: RunConfig, *, sink: Callable[[dict], Non
         length = cfg.records_per_chunk
         if on_snapshot is not None and upcoming and upcoming[0] < done_records + length:
             fn1 = fn1 or chunk_function(cfg.frames_per_record, 1)
-            s, tel = fn1(p, s, u)
+            s, tel, ends = fn1.to_end(p, s, u, stops)
             length = 1
         else:
-            s, tel = fn(p, s, u)
+            s, tel, ends = fn.to_end(p, s, u, stops)
         tel = {k: np.asarray(v) for k, v in tel.items()}
         n = min(length, end_record - done_records)
         cut = n
@@ -370,16 +428,11 @@ def run(p: SimParams, s: SimState, cfg: RunConfig, *, sink: Callable[[dict], Non
                                      float(tel["time_s"][k]), _bad_channels(tel, k))
             err.state = s_start
             raise failed(err)
-        landed = tel["true.landed"] > 0.5
-        touchdown = landed & ~np.concatenate([[was_landed], landed[:-1]])
-        propellant_out = (tel["dps.propellant_kg"] <= 0.0) & (tel["dps.throttle_command"] > 0.0)
-        stop_here = (touchdown & cfg.stop_on_touchdown) | (propellant_out & cfg.stop_on_propellant_out)
-        hits = np.nonzero(stop_here[:n])[0]
+        hits = np.nonzero(np.asarray(ends)[:n])[0]
         if hits.size:
             cut = int(hits[0]) + 1
-            reason = "touchdown" if touchdown[hits[0]] else "DPS propellant out"
+            reason = END_REASONS[int(ends[hits[0]])]
         emit({k: v[:cut] for k, v in tel.items()})
-        was_landed = bool(landed[cut - 1])
         done_records += cut
         if progress is not None:
             progress(min(done_records * record_dt, cfg.duration_s))

@@ -374,16 +374,17 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
     )
 
 
-def advance(p: SimParams, s: SimState, u: Inputs, frames) -> SimState:
-    """``frames`` base frames from ``s`` (an integer, traced or not): ``step`` that many times.
+def advance(p: SimParams, s: SimState, u: Inputs, frames, go=True) -> SimState:
+    """``frames`` base frames from ``s`` (an integer, traced or not): ``step`` that many times;
+    none where ``go`` is false (an unbatched boolean: a run that has ended, ``sim.run``).
     With an ``[lgc]`` section the frames run in segments from one LGC sampling frame to the next:
     the sampling stage once (:func:`lgc_sampling`), then :func:`frame_rest` for each frame, the
     first with the stage's :class:`Sampled` — so 39 frames of 40 carry none of the sampling
     branches or the copies XLA makes for their idle sides. The values are those of ``step``."""
     if p.lgc is None:
-        return jax.lax.fori_loop(0, frames, lambda _, st: step(p, st, u), s)
+        return jax.lax.fori_loop(0, jnp.where(go, frames, 0), lambda _, st: step(p, st, u), s)
     period = lgc_computer.lgc_period_frames(p.dt_s, s.frame.dtype)
-    end = s.frame + frames
+    end = jnp.where(go, s.frame + frames, s.frame)
 
     def segment(st):
         st, sampled = lgc_sampling(p, st)
