@@ -251,8 +251,11 @@ def to_json(summary: dict) -> str:
 def descent_figures(p: SimParams, s: SimState, reason: str) -> dict:
     """Powered-descent figures: PDI and touchdown times (from the scenario start), the miss of
     the touchdown point from the LGC's (final) target site along the site's downrange and
-    crossrange axes (surface arc lengths), touchdown speeds and tilt (``dps_propellant_left_kg`` and ``delta_v_mps`` come from the last
-    telemetry record in :func:`summarize`)."""
+    crossrange axes (surface arc lengths), touchdown speeds and tilt (``dps_propellant_left_kg``
+    and ``delta_v_mps`` come from the last telemetry record in :func:`summarize`).
+    ``lgc_final_phase``: the guidance phase in the state the run ended with (``lgc.descent``
+    ``PHASE_*``); a run that ends at its touchdown record ends in the phase it touched down in
+    (4, vertical descent: the LGC counts the touchdown, 5, on its next cycle)."""
     out: dict = {
         "pdi_time_s": float(s.lgc.pdi_time_s),
         "lgc_final_phase": int(round(float(s.lgc.guidance.phase))),
