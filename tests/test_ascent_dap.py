@@ -32,10 +32,16 @@ N_FRAMES = 600                         # 30 s of APS burn
 LOADS = (0.0, 2_376.0, 287.0)          # staged: no DPS; APS and RCS propellant (kg)
 
 
-def simulate(feedforward):
+#: initial attitudes off the command about Y (rad): the limit cycle's walk between the dead band's
+#: edges is chaotic, a change of 10⁻¹² rad moves its mean error by tens of per cent
+TILTS = (0.0, 1e-12, -1e-12, 3e-12, 1e-11, -1e-11, 3e-11, 1e-10)
+
+
+def simulate(feedforward, tilt=0.0):
     dp = replace(A.DapParams.default(PP), aps_feedforward=feedforward)
+    q0 = jnp.stack([jnp.cos(0.5 * tilt), 0.0 * tilt, jnp.sin(0.5 * tilt), 0.0 * tilt])
     s = dynamics.RigidState(jnp.array([RADIUS_M + 5_000.0, 0.0, 0.0]), jnp.array([0.0, 300.0, 0.0]),
-                            frames.dcm_to_quat(jnp.eye(3)), jnp.zeros(3), *map(jnp.asarray, LOADS))
+                            q0, jnp.zeros(3), *map(jnp.asarray, LOADS))
     cmd = jnp.eye(3)
     ds = A.dap_initial(jnp.eye(3))
 
@@ -65,8 +71,11 @@ def simulate(feedforward):
 
 @pytest.fixture(scope="module")
 def runs():
-    out = jax.jit(jax.vmap(simulate))(jnp.array([1.0, 0.0]))
-    return [tuple(np.asarray(o[i]) for o in out) for i in range(2)]
+    """[with, without the feed-forward] at each of ``TILTS``: runs[0], runs[1] start on the command."""
+    ff = jnp.array([1.0, 0.0] * len(TILTS))
+    tilt = jnp.repeat(jnp.asarray(TILTS), 2)
+    out = jax.jit(jax.vmap(simulate))(ff, tilt)
+    return [tuple(np.asarray(o[i]) for o in out) for i in range(2 * len(TILTS))]
 
 
 def test_feedforward_torque_is_the_offset_torque_closed_form(runs):
@@ -88,15 +97,20 @@ def test_feedforward_lowers_the_attitude_error_of_the_aps_burn(runs):
     In both the jets' mean torque cancels the APS's (the torque balance, 5 %). What is left with
     the feed-forward is the minimum impulse (14 ms): the U and V pairs that cancel a Y torque of
     ≈ 405 N m need ≈ 13.6 ms each per 0.1-s cycle, so the pulse over-compensates by a few per cent
-    and the attitude walks slowly to the other edge."""
+    and the attitude walks slowly to the other edge — when, is chaotic (``TILTS``: 10⁻¹² rad moves
+    one run's ratio of mean errors between 0.53 and 0.87), so the mean is the ensemble's; the
+    largest error is lower in every run."""
     db = float(A.DapParams.default(PP).deadband_rad)
     e_ff, tau_aps, jets_ff, _, _ = runs[0]
     e_no, _, jets_no, _, _ = runs[1]
     settle = 40                                                # 2 s
     y_ff, y_no = np.abs(e_ff[settle:, 1]), np.abs(e_no[settle:, 1])
     assert np.mean(y_no) > 1.2 * db                            # without: held past the edge
-    assert np.mean(y_ff) < 0.85 * np.mean(y_no), (np.mean(y_ff) / DEG, np.mean(y_no) / DEG)
-    assert np.max(y_ff) <= np.max(y_no), (np.max(y_ff) / DEG, np.max(y_no) / DEG)
+    y_ens = np.array([[np.mean(np.abs(runs[2 * k + j][0][settle:, 1])) for j in (0, 1)] for k in range(len(TILTS))])
+    assert np.mean(y_ens[:, 0]) < 0.85 * np.mean(y_ens[:, 1]), y_ens / DEG
+    for k in range(len(TILTS)):
+        big_ff, big_no = (np.max(np.abs(runs[2 * k + j][0][settle:, 1])) for j in (0, 1))
+        assert big_ff <= big_no, (TILTS[k], big_ff / DEG, big_no / DEG)
     for jets in (jets_ff, jets_no):
         assert np.mean(jets[settle:, 1]) == pytest.approx(-np.mean(tau_aps[settle:, 1]), rel=0.05)
     assert np.max(np.abs(e_ff[settle:, [0, 2]])) <= db          # the other axes stay put

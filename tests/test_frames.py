@@ -260,3 +260,18 @@ def test_axis_angle_quaternion_is_the_frame_rotation(axis, fn):
     q[0] = math.cos(a / 2)
     q[1 + axis] = math.sin(a / 2)
     np.testing.assert_allclose(np.asarray(F.quat_to_dcm(jnp.asarray(q))), fn(a), atol=1e-14)
+
+
+@pytest.mark.parametrize("scale", [0.97, 1.0 + 3e-9, 1.4])
+def test_a_quaternion_off_the_unit_sphere_gives_the_rotation_of_its_direction(scale):
+    """``quat_to_dcm`` of c·q (an RK4 stage's quaternion is not unit) is the frame rotation of q:
+    against Rodrigues' formula for q's axis and angle, written out here, and orthonormal."""
+    axis = np.array([0.3, -0.5, 0.81])
+    axis /= np.linalg.norm(axis)
+    a = 1.1
+    q = scale * np.r_[math.cos(a / 2), math.sin(a / 2) * axis]
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    f_from_body = np.eye(3) + math.sin(a) * k + (1.0 - math.cos(a)) * k @ k     # active rotation
+    m = np.asarray(F.quat_to_dcm(jnp.asarray(q)))
+    np.testing.assert_allclose(m, f_from_body.T, atol=2e-15)
+    np.testing.assert_allclose(m @ m.T, np.eye(3), atol=2e-15)

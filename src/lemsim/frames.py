@@ -78,14 +78,17 @@ def quat_derivative(q, omega_body):
 
 
 def quat_to_dcm(q):
-    """Attitude quaternion → ``body_from_f`` direction-cosine matrix (``r_B = g r_F``)."""
-    q = quat_normalize(q)
+    """Attitude quaternion → ``body_from_f`` direction-cosine matrix (``r_B = g r_F``) of q/|q|
+    (the RK4 stages' quaternions are not unit): the products scaled by 2/|q|², one division and no
+    square root."""
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    ww, xx, yy, zz = w * w, x * x, y * y, z * z
+    k = 2.0 / (ww + xx + yy + zz)          # the rotation of q/|q|, without the square root
     # active rotation R (f_from_body); the component map is its transpose
     r = jnp.stack([
-        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        jnp.stack([1 - k * (yy + zz), k * (x * y - w * z), k * (x * z + w * y)], -1),
+        jnp.stack([k * (x * y + w * z), 1 - k * (xx + zz), k * (y * z - w * x)], -1),
+        jnp.stack([k * (x * z - w * y), k * (y * z + w * x), 1 - k * (xx + yy)], -1),
     ], -2)
     return jnp.swapaxes(r, -1, -2)
 
