@@ -20,8 +20,9 @@ below 1e-4 of the torques here): at the DPS's full throttle (14.6 kg/s) the CG m
 a 50-ms frame, almost all along the thrust axis (0.0005–0.002 mm across it), and the inertia by
 4–12 · 10⁻⁵ of itself. The torque the held CG misses, over a step on average, is at most
 0.04 N m for the DPS at zero gimbal angle (0.3 N m at its 6° limit) and 0.03 N m per jet, against
-the hundreds of N m of a centimetre's CG offset under the DPS. Propellant masses are integrated with the state and each stage takes its
-own mass, so thrust/mass is exact to the integrator's order over a burn.
+the hundreds of N m of a centimetre's CG offset under the DPS. Propellant masses are integrated
+with the state and each stage takes its own mass, so thrust/mass is exact to the integrator's
+order over a burn.
 
 One RK4 step per base frame; forces are held over the frame (zero-order hold of the
 controls, as the simulator's frame-synchronous computer did): the engines' body-axis forces and
