@@ -268,12 +268,20 @@ def pair_weights(p: DapParams, select):
     return jnp.stack([w0, w1], -1)
 
 
-def control_accelerations(p: DapParams, inertia_kgm2):
-    """α± per control axis (3, 2): ((I⁻¹ τ±) · a) for + and − (both positive for sane geometry),
-    and the (3, 2, 3) torques of the selected couples."""
+def jet_tables(p: DapParams):
+    """(control axes (3, 3), jet selection (3, 2, 2, 16), the pairs' weights (3, 2, 2), the
+    selected couples' torques (3, 2, 3)): what the DAP's cycle needs of its jet geometry and
+    failure flags. Parameters only, so a frame forms them outside the DAP's conditional (where
+    XLA lifts them out of the frame loop)."""
     axes, select, couple = _tables(p)
     w = pair_weights(p, select)
-    tau = jnp.sum(w[..., None] * couple, -2)                           # (3, 2, 3)
+    return axes, select, w, jnp.sum(w[..., None] * couple, -2)
+
+
+def control_accelerations(p: DapParams, inertia_kgm2, tables=None):
+    """α± per control axis (3, 2): ((I⁻¹ τ±) · a) for + and − (both positive for sane geometry),
+    and the (3, 2, 3) torques of the selected couples (``tables``: :func:`jet_tables` of ``p``)."""
+    axes, _, _, tau = jet_tables(p) if tables is None else tables
     inv = jnp.stack([jnp.stack([solve3(inertia_kgm2, tau[a, s]) for s in range(2)]) for a in range(3)])
     acc = jnp.sum(inv * axes[:, None, :], -1)                          # (3, 2)
     return acc * jnp.array([1.0, -1.0]), tau
@@ -349,7 +357,7 @@ def aps_offset_torque(params: DapParams, cg_est_m, aps_thrust_n):
 
 
 def dap_update(params: DapParams, state: DapState, attitude_cmd_body_from_m, body_from_m_est, omega_est,
-               inertia_est_kgm2, cg_est_m, omega_cmd_body=None, aps_thrust_n=0.0):
+               inertia_est_kgm2, cg_est_m, omega_cmd_body=None, aps_thrust_n=0.0, tables=None):
     """One DAP cycle (DAP-1 … DAP-5). Returns ``(state, jet_on_times_s (16,), gimbal_cmd_rad (2,))``.
 
     ``attitude_cmd_body_from_m``: the commanded attitude (e.g. guidance's body_from_g_cmd ·
@@ -357,14 +365,15 @@ def dap_update(params: DapParams, state: DapState, attitude_cmd_body_from_m, bod
     rates (the rate estimate, or true rates); ``inertia_est_kgm2``, ``cg_est_m``: the LGC's mass
     model estimate; ``omega_cmd_body``: commanded body rate (default 0); ``aps_thrust_n``: the APS
     thrust the LGC assumes while it commands the APS (0 otherwise), for the offset-torque
-    feed-forward (DAP-8).
+    feed-forward (DAP-8); ``tables``: :func:`jet_tables` of ``params`` when the caller has them.
     """
     p = params
+    tables = jet_tables(p) if tables is None else tables
     w_cmd = jnp.zeros(3) if omega_cmd_body is None else _f(omega_cmd_body)
     e = attitude_error(attitude_cmd_body_from_m, body_from_m_est)
     edot = omega_est - w_cmd
-    axes, select, _ = _tables(p)
-    acc, tau = control_accelerations(p, inertia_est_kgm2)
+    axes, select, w, _ = tables
+    acc, tau = control_accelerations(p, inertia_est_kgm2, tables)
     e_ax = matvec3(axes, e)
     edot_ax = matvec3(axes, edot)
     on = p.enabled > 0.5
@@ -375,7 +384,6 @@ def dap_update(params: DapParams, state: DapState, attitude_cmd_body_from_m, bod
         t_a, _ = phase_plane(p, e_ax[a], edot_ax[a], acc[a, 0], acc[a, 1], d_ax[a])
         t_signed.append(jnp.where(on, t_a, 0.0))
     t_signed = jnp.stack(t_signed)
-    w = pair_weights(p, select)                                         # (3, 2, 2)
     t_plus = jnp.maximum(t_signed, 0.0)
     t_minus = jnp.maximum(-t_signed, 0.0)
     jets = jnp.zeros(16)

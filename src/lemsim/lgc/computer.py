@@ -89,7 +89,7 @@ from lemsim.lgc import descent_flown as df
 from lemsim.lgc import descent_insertion as di
 from lemsim.lgc import rendezvous as rdv
 from lemsim.lgc import surface as sfc
-from lemsim.lgc.autopilot import (DapParams, DapState, RodState, dap_initial, dap_rate_estimate,
+from lemsim.lgc.autopilot import (DapParams, DapState, RodState, dap_initial, dap_rate_estimate, jet_tables,
                                   dap_update, rod_initial, rod_throttle, rod_update, dap_channels,
                                   translation_jets)
 from lemsim.members import any_member
@@ -603,7 +603,7 @@ def _doi_frame(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, do_lgc, dt)
                    dps_control=jnp.maximum(ls.dps_control, engine))
 
 
-def _dap_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat):
+def _dap_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, tables):
     g_est = lgc_body_from_m(counts_to_angle(inp.cdu_counts), refsmmat)
     rdv_jets = jnp.zeros(16)
     if p.rendezvous is not None:                 # static: program 3's steering and jets
@@ -617,7 +617,7 @@ def _dap_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat):
     att_cmd = jnp.where(hold, frame_rotation(inp.crew.aca_rate_radps * p.dap.cycle_s) @ base,
                         ls.att_cmd_body_from_m)
     ds, jets, gim = dap_update(p.dap, ds, att_cmd, g_est, w, ls.inertia_kgm2, ls.cg_m,
-                               aps_thrust_n=ls.aps_cmd * p.ascent.aps_thrust_n)      # DAP-8 feed-forward
+                               aps_thrust_n=ls.aps_cmd * p.ascent.aps_thrust_n, tables=tables)  # DAP-8
     jets = jets * (1.0 - p.alarms.dap_off_without_attitude * ls.alarms.no_att)   # NO ATT: no attitude jets
     # translation: the jets that push along the controller's axes, on for the whole cycle
     jets = jnp.maximum(jets, translation_jets(p.dap, inp.crew.ttca) * p.dap.cycle_s)
@@ -673,7 +673,8 @@ def lgc_after_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, frame, dt, refsm
                             ls.lr_altitude_good, ls.lr_velocity_good, antenna_cmd, dt_cycle)
     ls = replace(ls, alarms=alarms)
     ls = replace(ls, jets_s=jnp.zeros(16))
-    ls = jax.lax.cond(do_dap, lambda x: _dap_cycle(p, x, inp, refsmmat), lambda x: x, ls)
+    tables = jet_tables(p.dap)       # parameters only: outside the conditional, out of the loop
+    ls = jax.lax.cond(do_dap, lambda x: _dap_cycle(p, x, inp, refsmmat, tables), lambda x: x, ls)
     if p.rendezvous is not None:                 # program 3 holds the APS once it runs
         rs = ls.rendezvous
         ls = replace(ls, aps_cmd=jnp.where(on & (rs.stage > rdv.STAGE_OFF), rs.aps_on, ls.aps_cmd))
