@@ -222,7 +222,7 @@ def test_a_step_with_the_cg_and_inertia_held_stays_within_the_held_torques_bound
 
     def own(st):
         mp = mass_properties(mass_p, st.dps_propellant_kg, st.aps_propellant_kg, st.rcs_propellant_kg, 0.0)
-        return dynamics.derivatives(st, prop.about_point(held, mp.cg_m), 0.0, mass_p, grav, None, mp)
+        return dynamics.derivatives(st, prop.about_point(held, mp.cg_m), 0.0, mass_p, grav, None, mp.inertia_kgm2)
 
     def reference(st, _):
         ax = lambda a, k, x: jax.tree_util.tree_map(lambda xi, ki: xi + a * ki, x, k)  # noqa: E731

@@ -82,12 +82,12 @@ def at_rest_on_the_moon(position_s_m, body_from_s, s_from_m, omega_m_radps):
 
 
 def derivatives(s: RigidState, loads: prop.HeldForces, staged, mass_p, gravity: GravityParams, s_from_m,
-                frame_mass: mass_model.MassProperties):
+                inertia_kgm2):
     """Time derivative of the rigid state, with the frame's held engine forces ``loads``, their
     moments about the frame's CG (``propulsion.about_point`` of ``propulsion.held_forces``; an
-    engine whose tank is dry gives none), the CG and inertia of ``frame_mass`` (the frame's
-    start, held over the step) and the Moon's orientation ``s_from_m`` at this instant (None: a
-    Moon fixed in M); the mass is this state's own. ``mass_p`` is the mass model's parts or their
+    engine whose tank is dry gives none), the inertia about that CG (both the frame's start,
+    held over the step) and the Moon's orientation ``s_from_m`` at this instant (None: a Moon
+    fixed in M); the mass is this state's own. ``mass_p`` is the mass model's parts or their
     ``mass.MassTable``."""
     mass = mass_model.total_mass(mass_p, s.dps_propellant_kg, s.aps_propellant_kg, s.rcs_propellant_kg, staged)
     have_dps = (s.dps_propellant_kg > 0.0).astype(jnp.float64)
@@ -97,9 +97,8 @@ def derivatives(s: RigidState, loads: prop.HeldForces, staged, mass_p, gravity: 
     g = quat_to_dcm(s.attitude_q)
     accel = gravity_m(gravity, s.position_m, s_from_m) + matvec3(g.T, force_b) / mass
     w = s.omega_body_radps
-    inertia = frame_mass.inertia_kgm2
-    iw = matvec3(inertia, w)
-    wdot = solve3(inertia, torque_b - jnp.cross(w, iw))
+    iw = matvec3(inertia_kgm2, w)
+    wdot = solve3(inertia_kgm2, torque_b - jnp.cross(w, iw))
     return RigidState(
         position_m=s.velocity_mps,
         velocity_mps=accel,
@@ -138,7 +137,7 @@ def rk4_step(s: RigidState, c: Controls, mass_p, prop_p, gravity: GravityParams,
         frame_mass = mass_model.mass_properties(mass_p, s.dps_propellant_kg, s.aps_propellant_kg,
                                                 s.rcs_propellant_kg, c.staged)
     loads = prop.about_point(held, frame_mass.cg_m)
-    f = lambda st, a: derivatives(st, loads, c.staged, mass_p, gravity, a, frame_mass)  # noqa: E731
+    f = lambda st, a: derivatives(st, loads, c.staged, mass_p, gravity, a, frame_mass.inertia_kgm2)  # noqa: E731
     k1 = f(s, a0)
     k2 = f(_axpy(0.5 * dt, k1, s), a_half)
     k3 = f(_axpy(0.5 * dt, k2, s), a_half)
