@@ -112,16 +112,6 @@ def discretes_from_imu(imu_out: dict, contact) -> Discretes:
                      imu_operate=imu_out["psa.b323_operate_28vdc"], imu_caged=imu_out["imu.b336_cage"])
 
 
-def landing_radar_stage(lr_p: LandingRadarParams, ss: SensorState, sample, key, frame, position_m,
-                        velocity_mps, body_from_m, s_from_m, omega_moon_m, terrain, antenna_position):
-    """One radar reading when ``sample`` (the LGC's sampling frame), else the last one held.
-    Returns (SensorState, LrReading for the LGC): :func:`landing_radar_read`, then
-    :func:`lr_lgc_reading`."""
-    ss = landing_radar_read(lr_p, ss, sample, key, frame, position_m, velocity_mps, body_from_m, s_from_m,
-                            omega_moon_m, terrain, antenna_position)
-    return ss, lr_lgc_reading(lr_p, ss.lr, antenna_position, sample)
-
-
 def landing_radar_read(lr_p: LandingRadarParams, ss: SensorState, sample, key, frame, position_m,
                        velocity_mps, body_from_m, s_from_m, omega_moon_m, terrain, antenna_position) -> SensorState:
     """The landing radar's measurement from the true state when ``sample``, else the last one held;
