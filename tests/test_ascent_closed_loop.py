@@ -204,10 +204,15 @@ def test_dispersed_ascents_under_vmap_equal_runs_one_by_one():
     b = scenario.build(scenario.load("ascent"))
     p, s = b.params, b.state
     runs = []
-    for k in range(8):         # dispersed APS thrust, ascent-stage dry mass and LGC pad-loaded thrust
+    # dispersed APS thrust, ascent-stage dry mass and LGC pad-loaded thrust; the last three
+    # members lift off 15 s and 30 s late and after the window, so the ascent program's cycle and
+    # frame branches (members.any_member) run with members idle beside ones that fly
+    delays = [0.0] * 5 + [15.0, 30.0, 100.0]
+    for k in range(8):
         pr = replace(p.propulsion, aps_thrust_n=p.propulsion.aps_thrust_n * (1.0 + 0.004 * (k - 4)))
         ms = replace(p.mass, ascent_dry_kg=p.mass.ascent_dry_kg + 10.0 * k)
-        asc = replace(p.lgc.ascent, aps_thrust_n=p.lgc.ascent.aps_thrust_n * (1.0 - 0.002 * k))
+        asc = replace(p.lgc.ascent, aps_thrust_n=p.lgc.ascent.aps_thrust_n * (1.0 - 0.002 * k),
+                      ignition_time_s=p.lgc.ascent.ignition_time_s + delays[k])
         runs.append((replace(p, propulsion=pr, mass=ms, lgc=replace(p.lgc, ascent=asc)), s))
     pb = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[r[0] for r in runs])
     sb = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[r[1] for r in runs])
@@ -221,6 +226,12 @@ def test_dispersed_ascents_under_vmap_equal_runs_one_by_one():
             assert np.array_equal(a, c, equal_nan=True), (k, name, int(np.argmax(a != c)))
     assert not np.array_equal(tel_b["true.altitude_m"][0], tel_b["true.altitude_m"][7])
     assert tel_b["true.altitude_m"][0, -1] > 600.0                     # they flew (≈ 2,900 ft at 40 s)
+    h = tel_b["true.altitude_m"]
+    t_i = float(p.lgc.ascent.ignition_time_s)
+    up = lambda k: int(np.argmax(h[k] - h[k, 0] > 1.0))   # noqa: E731  first record 1 m up
+    # each lifts off at the first 2-s LGC cycle at or after its own ignition time
+    assert 15 <= up(5) - up(0) < 17 and 30 <= up(6) - up(0) < 32, (up(0), up(5), up(6))
+    assert t_i + 100.0 > RPC and np.ptp(h[7]) < 0.01      # still on the pad, the program idle
 
 
 def test_aps_tail_off_impulse_is_f_tau():

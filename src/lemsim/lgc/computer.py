@@ -548,17 +548,25 @@ def _ascent_cycle(p: LgcParams, ls_old: LgcState, ls: LgcState, inp: LgcInputs, 
     aps_start = surface | abort_stage | restage
     start = aps_start | abort_dps
     engine = jnp.where(aps_start, asc_g.ENGINE_APS, asc_g.ENGINE_DPS)
-    asc = jax.tree_util.tree_map(lambda a, b: jnp.where(start, a, b),
-                                 asc_g.ascent_start(pa, asc, t, engine, surface, mu), asc)
     # staging: the LGC's mass becomes the ascent stage's pad load
     staging = aps_start & (ls.stage_cmd < 0.5)
     mass = jnp.where(staging, p.mass.ascent_dry_kg + p.aps_propellant_kg + p.rcs_propellant_kg, ls.mass_kg)
     stage_cmd = jnp.maximum(ls.stage_cmd, aps_start.astype(jnp.float64))
     burning = (ls_old.aps_cmd > 0.5) | ((ls_old.engine_on > 0.5) & (ls_old.ascent.phase > 0.5))
-    asc = asc_g.ascent_fit_sample(asc, t, dv_sensed, dt_cycle, burning & ~start)
     nav = ls.nav
-    asc = asc_g.ascent_guidance(pa, asc, nav.position_m, nav.velocity_mps, lambda x: lgc_gravity(p.nav, x), mu,
-                                p.nav.site_radius_m, t, mass, dt_cycle)
+
+    def _program(a):                             # the start, the N-43 sample and the guidance cycle
+        a = jax.tree_util.tree_map(lambda x, y: jnp.where(start, x, y),
+                                   asc_g.ascent_start(pa, a, t, engine, surface, mu), a)
+        a = asc_g.ascent_fit_sample(a, t, dv_sensed, dt_cycle, burning & ~start)
+        return asc_g.ascent_guidance(pa, a, nav.position_m, nav.velocity_mps, lambda x: lgc_gravity(p.nav, x), mu,
+                                     p.nav.site_radius_m, t, mass, dt_cycle)
+
+    # idle and not starting, the three leave the program's state as it is (the sample takes none,
+    # the guidance keeps an inactive state): run them only in the cycles where some member starts
+    # or flies the program (members.any_member; the Kepler and Lambert iterations are a twentieth
+    # of a descent batch's frame time)
+    asc = jax.lax.cond(any_member(start | ~idle), _program, lambda a: a, asc)
     on = asc.phase > 0.5
     powered = on & (asc.phase < asc_g.ASC_CUTOFF)
     aps = powered & (asc.engine == asc_g.ENGINE_APS)
@@ -665,7 +673,9 @@ def lgc_after_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, frame, dt, refsm
     do_doi = on & (p.program > 0.5) & (p.program < 1.5)
     ls = jax.lax.cond(do_doi, lambda x: _doi_frame(p, x, inp, refsmmat, did_cycle, dt), lambda x: x, ls)
     do_asc = on & (ls.ascent.phase > 0.5)
-    ls = jax.lax.cond(do_asc, lambda x: _ascent_frame(p, x, inp, dt), lambda x: x, ls)
+    # a real branch in a batch too (members.any_member): each member keeps its own by the where
+    ls = jax.lax.cond(any_member(do_asc), lambda x: jax.tree_util.tree_map(
+        lambda a, b: jnp.where(do_asc, a, b), _ascent_frame(p, x, inp, dt), x), lambda x: x, ls)
     phase = ls.guidance.phase
     flying = (phase > dg.PHASE_INACTIVE) & (phase < dg.PHASE_TOUCHDOWN)
     descent = flying & (ls.program < 0.5)
