@@ -559,7 +559,6 @@ def imu_update(params: ImuParams, state: ImuState, drive: ImuDrive, cmd: ImuComm
     b18 = pipa_fail_b18(p.accel, pipa)
 
     ta, tg, b5 = temperatures(p.temperature, d_temp)
-    misalign = rotation_vector(q)
 
     new = ImuState(
         platform_from_m=plat, reference_from_m=p_ref, drift_angles_rad=angles, platform_from_desired=q,
@@ -581,9 +580,6 @@ def imu_update(params: ImuParams, state: ImuState, drive: ImuDrive, cmd: ImuComm
         "imu.gimbal_middle_rate_radps": gimbal_rates[1],
         "imu.gimbal_outer_rate_radps": gimbal_rates[2],
         "imu.gimbal_lock_warning": lock,
-        "imu.misalignment_x_arcsec": misalign[0] / ARCSEC,
-        "imu.misalignment_y_arcsec": misalign[1] / ARCSEC,
-        "imu.misalignment_z_arcsec": misalign[2] / ARCSEC,
         "imu.drift_theta_rad": angles[0],
         "imu.drift_psi_rad": angles[1],
         "imu.drift_phi_rad": angles[2],
@@ -640,8 +636,27 @@ def imu_update(params: ImuParams, state: ImuState, drive: ImuDrive, cmd: ImuComm
         "psa.b329_middle_servo_error": b329,
         "psa.b330_fim": b330,
     }
+    tel.update(imu_state_channels(new))
     tel = {k: jnp.asarray(v, jnp.float64) for k, v in tel.items()}
     return new, tel
+
+
+#: channels that are functions of the IMU's state alone (:func:`imu_state_channels`)
+STATE_CHANNELS = ("imu.misalignment_x_arcsec", "imu.misalignment_y_arcsec", "imu.misalignment_z_arcsec")
+
+
+def imu_state_channels(state: ImuState) -> dict:
+    """The channels that are functions of the IMU's state alone: the true misalignment, the
+    rotation vector of Q. The simulator's frame carries :func:`frame_outputs` and forms these
+    when it makes a record, not in every frame; the values are the same."""
+    misalign = rotation_vector(state.platform_from_desired)
+    return {f"imu.misalignment_{a}_arcsec": misalign[i] / ARCSEC for i, a in enumerate("xyz")}
+
+
+def frame_outputs(tel: dict) -> dict:
+    """The outputs of :func:`imu_update` a frame has to carry (the discretes the LGC reads and the
+    channels of the frame's motion): all but :data:`STATE_CHANNELS`."""
+    return {k: v for k, v in tel.items() if k not in STATE_CHANNELS}
 
 
 # --- telemetry registry ------------------------------------------------------------------------
@@ -728,7 +743,8 @@ def with_param(params, path: str, value):
 
 
 __all__ = [
-    "ImuParams", "ImuState", "ImuDrive", "ImuCommands", "AlignState", "IMU_CHANNELS",
+    "ImuParams", "ImuState", "ImuDrive", "ImuCommands", "AlignState", "IMU_CHANNELS", "STATE_CHANNELS",
+    "imu_state_channels", "frame_outputs",
     "imu_initial_state", "imu_update", "with_param", "euler_dcm", "euler_angles",
     "gimbal_angles_from_dcm", "body_from_platform", "body_from_m_from_gimbals",
     "uncage_platform_from_desired", "euler_rates_l13", "euler_rates_l1", "rates_from_euler_rates",
