@@ -36,6 +36,7 @@ from lemsim import frames
 from lemsim.frames import lvlh_from_m
 from lemsim.displays import visual
 from lemsim.lgc import computer as lgc_computer
+from lemsim.members import any_member
 from lemsim.pgns.imu import ImuDrive, frame_outputs, imu_state_channels, imu_update
 from lemsim.numerics import matvec3
 from lemsim.pytree import pytree_dataclass, replace
@@ -300,10 +301,14 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
     v_up = jnp.dot(v_rel, up)
     was_landed = s.landed > 0.5
     contact = (altitude <= 0.0) & ~was_landed
-    thrust_up = jnp.dot(g.T @ force_b, up)
-    g_true1 = gravity_m(p.gravity, r_o, a_sm)
-    weight = -mp1.mass_kg * jnp.dot(g_true1, up)
-    liftoff = was_landed & (thrust_up > weight)
+
+    def _liftoff(_):                            # on the surface: the thrust lifts the LEM off its weight
+        thrust_up = jnp.dot(g.T @ force_b, up)
+        weight = -mp1.mass_kg * jnp.dot(gravity_m(p.gravity, r_o, a_sm), up)
+        return was_landed & (thrust_up > weight)
+
+    # the rare parts of the contact test run only where some member needs them (members.any_member)
+    liftoff = jax.lax.cond(any_member(was_landed), _liftoff, lambda _: jnp.zeros((), bool), None)
     landed = jnp.where(contact, 1.0, jnp.where(liftoff, 0.0, s.landed))
 
     td = s.touchdown
@@ -311,35 +316,47 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
     # velocity (linear): τ = h/ḣ before the frame's end (clipped to the frame), and the contact
     # point that far back along the velocity, on the surface — continuous (and differentiable)
     # in every parameter across a change of the contact frame
-    v_up_safe = jnp.where(v_up < -1e-9, v_up, -1e-9)
-    tau = jnp.clip(altitude / v_up_safe, 0.0, dt)
-    pos_contact_s = a_sm @ (lem.position_m - v_rel * tau - (altitude - v_up * tau) * up)
-    new_td = Touchdown(
-        time_s=t1 - tau,
-        vertical_speed_mps=-v_up,
-        horizontal_speed_mps=jnp.linalg.norm(v_rel - v_up * up),
-        tilt_rad=jnp.arccos(jnp.clip(jnp.dot(g[0], up), -1.0, 1.0)),
-        position_s_m=pos_contact_s,
-        body_from_s=g @ a_sm.T,
-    )
-    td = jax_tree_where(contact, new_td, td)
+    def _touchdown(td):
+        v_up_safe = jnp.where(v_up < -1e-9, v_up, -1e-9)
+        tau = jnp.clip(altitude / v_up_safe, 0.0, dt)
+        pos_contact_s = a_sm @ (lem.position_m - v_rel * tau - (altitude - v_up * tau) * up)
+        new_td = Touchdown(
+            time_s=t1 - tau,
+            vertical_speed_mps=-v_up,
+            horizontal_speed_mps=jnp.linalg.norm(v_rel - v_up * up),
+            tilt_rad=jnp.arccos(jnp.clip(jnp.dot(g[0], up), -1.0, 1.0)),
+            position_s_m=pos_contact_s,
+            body_from_s=g @ a_sm.T,
+        )
+        return jax_tree_where(contact, new_td, td)
+
+    td = jax.lax.cond(any_member(contact), _touchdown, lambda td: td, td)
     hold = landed > 0.5
-    pos_held, vel_held, q_held, w_held = dynamics.at_rest_on_the_moon(td.position_s_m, td.body_from_s, a_sm, w_m)
-    lem = dynamics.RigidState(
-        position_m=jnp.where(hold, pos_held, lem.position_m),
-        velocity_mps=jnp.where(hold, vel_held, lem.velocity_mps),
-        attitude_q=jnp.where(hold, q_held, lem.attitude_q),
-        omega_body_radps=jnp.where(hold, w_held, lem.omega_body_radps),
-        dps_propellant_kg=lem.dps_propellant_kg,
-        aps_propellant_kg=lem.aps_propellant_kg,
-        rcs_propellant_kg=lem.rcs_propellant_kg,
-    )
+
+    def _held(lem):                             # landed: at rest on the surface where it touched down
+        pos_held, vel_held, q_held, w_held = dynamics.at_rest_on_the_moon(td.position_s_m, td.body_from_s, a_sm, w_m)
+        return dynamics.RigidState(
+            position_m=jnp.where(hold, pos_held, lem.position_m),
+            velocity_mps=jnp.where(hold, vel_held, lem.velocity_mps),
+            attitude_q=jnp.where(hold, q_held, lem.attitude_q),
+            omega_body_radps=jnp.where(hold, w_held, lem.omega_body_radps),
+            dps_propellant_kg=lem.dps_propellant_kg,
+            aps_propellant_kg=lem.aps_propellant_kg,
+            rcs_propellant_kg=lem.rcs_propellant_kg,
+        )
+
+    lem = jax.lax.cond(any_member(hold), _held, lambda lem: lem, lem)
 
     # 5. the IMU (sheet L) senses the true motion at the end of the frame
     g1 = frames.quat_to_dcm(lem.attitude_q)
     r1 = lem.position_m
-    surface_sf_m = jnp.cross(w_m, jnp.cross(w_m, r1)) - gravity_m(p.gravity, r1, a_sm)
-    specific_force_b = jnp.where(hold, g1 @ surface_sf_m, force_b / mp1.mass_kg)
+    flying_sf_b = force_b / mp1.mass_kg
+
+    def _on_surface(_):                         # at rest: the surface's reaction to gravity and the Moon's turn
+        surface_sf_m = jnp.cross(w_m, jnp.cross(w_m, r1)) - gravity_m(p.gravity, r1, a_sm)
+        return jnp.where(hold, g1 @ surface_sf_m, flying_sf_b)
+
+    specific_force_b = jax.lax.cond(any_member(hold), _on_surface, lambda _: flying_sf_b, None)
     drive = ImuDrive(body_from_m=g1, desired_from_m=s.refsmmat, omega_body_radps=lem.omega_body_radps,
                      omega_dot_body_radps2=(lem.omega_body_radps - s.lem.omega_body_radps) / dt,
                      specific_force_body_mps2=specific_force_b, time_s=t1, cg_position_body_m=mp1.cg_m)
