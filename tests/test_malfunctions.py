@@ -598,7 +598,7 @@ def _exec_trace(p, s):
     """60 frames of the executive with no crew input, recording what the events test reads."""
     def one(st, _):
         st = step(p, st, Inputs.none())
-        return st, {"time_s": st.frame * p.dt_s, "imu.drift_theta_rad": st.imu_out["imu.drift_theta_rad"],
+        return st, {"time_s": st.frame * p.dt_s, "imu.drift_theta_rad": st.imu.drift_angles_rad[0],
                     "psa.b320_3k2_reference": st.imu_out["psa.b320_3k2_reference"], "w": st.lem.omega_body_radps}
     return jax.lax.scan(one, s, None, length=60)[1]
 

@@ -461,9 +461,12 @@ def imu_initial_state(params: ImuParams, drive: ImuDrive, key: Array | None = No
     )
 
 
-def imu_update(params: ImuParams, state: ImuState, drive: ImuDrive, cmd: ImuCommands, dt):
+def imu_update(params: ImuParams, state: ImuState, drive: ImuDrive, cmd: ImuCommands, dt,
+               state_channels: bool = True):
     """Advance the IMU, PSA and CDUs by one frame of ``dt`` seconds; ``drive`` is the true motion at
-    the end of the frame. Returns ``(state, telemetry)`` (channels: ``IMU_CHANNELS``)."""
+    the end of the frame. Returns ``(state, telemetry)`` (channels: ``IMU_CHANNELS``; with
+    ``state_channels`` false, not those of :func:`imu_state_channels`, which the simulator's frame
+    forms from the state when it makes a record instead of carrying them)."""
     p, s = params, state
     dt = jnp.asarray(dt, jnp.float64)
     g = jnp.asarray(drive.body_from_m, jnp.float64)
@@ -570,56 +573,24 @@ def imu_update(params: ImuParams, state: ImuState, drive: ImuDrive, cmd: ImuComm
         time_s=jnp.asarray(drive.time_s, jnp.float64), key=key,
     )
 
-    fail = cdu_fail_vector(p.cdu)
     lock = (jnp.abs(gimbals[1]) >= p.gimbal_lock_warning_rad).astype(jnp.float64)
+    # the channels of the frame's motion and the discretes the LGC reads (imu_state_channels: the rest)
     tel = {
-        "imu.gimbal_inner_rad": gimbals[0],
-        "imu.gimbal_middle_rad": gimbals[1],
-        "imu.gimbal_outer_rad": gimbals[2],
         "imu.gimbal_inner_rate_radps": gimbal_rates[0],
         "imu.gimbal_middle_rate_radps": gimbal_rates[1],
         "imu.gimbal_outer_rate_radps": gimbal_rates[2],
         "imu.gimbal_lock_warning": lock,
-        "imu.drift_theta_rad": angles[0],
-        "imu.drift_psi_rad": angles[1],
-        "imu.drift_phi_rad": angles[2],
         "imu.gyro_drift_x_meru": w_drift[0] / MERU,
         "imu.gyro_drift_y_meru": w_drift[1] / MERU,
         "imu.gyro_drift_z_meru": w_drift[2] / MERU,
         "imu.b336_cage": caged,
-        "imu.b335_coarse_align_enable": jnp.asarray(cmd.coarse_align_enable, jnp.float64),
-        "imu.b399_fine_align_enable": jnp.asarray(cmd.fine_align_enable, jnp.float64),
         "imu.coarse_align_busy": c_busy,
         "imu.fine_align_busy": f_busy,
-        "imu.ta_degf": ta,
-        "imu.tg_degf": tg,
-        "imu.delta_temperature_degf": d_temp,
         "imu.b5_temp_out_of_limits": b5,
-        "cdu.inner_counts": counts[0],
-        "cdu.middle_counts": counts[1],
-        "cdu.outer_counts": counts[2],
-        "cdu.inner_rad": counts_to_angle(counts[0]),
-        "cdu.middle_rad": counts_to_angle(counts[1]),
-        "cdu.outer_rad": counts_to_angle(counts[2]),
-        "cdu.b51_mg_fail": fail[1],
-        "cdu.b52_ig_fail": fail[0],
-        "cdu.b53_og_fail": fail[2],
         "cdu.b60_iss_cdu_fail": b60,
         "pipa.accel_x_mps2": a_out[0],
         "pipa.accel_y_mps2": a_out[1],
         "pipa.accel_z_mps2": a_out[2],
-        "pipa.x_counts": pipa.counts[0],
-        "pipa.y_counts": pipa.counts[1],
-        "pipa.z_counts": pipa.counts[2],
-        "pipa.dv_x_mps": pipa.counts[0] * p.accel.pulse_mps,
-        "pipa.dv_y_mps": pipa.counts[1] * p.accel.pulse_mps,
-        "pipa.dv_z_mps": pipa.counts[2] * p.accel.pulse_mps,
-        "pipa.v_x_mps": pipa.velocity_mps[0],
-        "pipa.v_y_mps": pipa.velocity_mps[1],
-        "pipa.v_z_mps": pipa.velocity_mps[2],
-        "pipa.b12_x_limit": pipa.limit_flags[0],
-        "pipa.b13_y_limit": pipa.limit_flags[1],
-        "pipa.b14_z_limit": pipa.limit_flags[2],
         "pipa.b18_fail": b18,
         "psa.b320_3k2_reference": pw.b320,
         "psa.b321_800cps": pw.b321,
@@ -636,27 +607,50 @@ def imu_update(params: ImuParams, state: ImuState, drive: ImuDrive, cmd: ImuComm
         "psa.b329_middle_servo_error": b329,
         "psa.b330_fim": b330,
     }
-    tel.update(imu_state_channels(new))
+    if state_channels:                          # static
+        tel.update(imu_state_channels(p, new))
     tel = {k: jnp.asarray(v, jnp.float64) for k, v in tel.items()}
     return new, tel
 
 
-#: channels that are functions of the IMU's state alone (:func:`imu_state_channels`)
-STATE_CHANNELS = ("imu.misalignment_x_arcsec", "imu.misalignment_y_arcsec", "imu.misalignment_z_arcsec")
-
-
-def imu_state_channels(state: ImuState) -> dict:
-    """The channels that are functions of the IMU's state alone: the true misalignment, the
-    rotation vector of Q. The simulator's frame carries :func:`frame_outputs` and forms these
-    when it makes a record, not in every frame; the values are the same."""
+def imu_state_channels(p: ImuParams, state: ImuState) -> dict:
+    """The channels that are functions of the IMU's state and parameters alone: the gimbal and
+    drift angles, the true misalignment (the rotation vector of Q), the align enables, the
+    temperatures, the CDU counters and fail bits, the PIPA counts, velocities and limit flags.
+    :func:`imu_update` returns them with the others; the simulator's frame carries only
+    :func:`frame_outputs` and forms these when it makes a record (the same values)."""
+    gimbals, angles, pipa = state.gimbal_angles_rad, state.drift_angles_rad, state.pipa
     misalign = rotation_vector(state.platform_from_desired)
-    return {f"imu.misalignment_{a}_arcsec": misalign[i] / ARCSEC for i, a in enumerate("xyz")}
-
-
-def frame_outputs(tel: dict) -> dict:
-    """The outputs of :func:`imu_update` a frame has to carry (the discretes the LGC reads and the
-    channels of the frame's motion): all but :data:`STATE_CHANNELS`."""
-    return {k: v for k, v in tel.items() if k not in STATE_CHANNELS}
+    ta, tg, _ = temperatures(p.temperature, state.delta_temp_degf)
+    counts = state.cdu_counts
+    fail = cdu_fail_vector(p.cdu)
+    out = {
+        "imu.gimbal_inner_rad": gimbals[0],
+        "imu.gimbal_middle_rad": gimbals[1],
+        "imu.gimbal_outer_rad": gimbals[2],
+        "imu.drift_theta_rad": angles[0],
+        "imu.drift_psi_rad": angles[1],
+        "imu.drift_phi_rad": angles[2],
+        "imu.b335_coarse_align_enable": state.coarse.enable_prev,
+        "imu.b399_fine_align_enable": state.fine.enable_prev,
+        "imu.ta_degf": ta,
+        "imu.tg_degf": tg,
+        "imu.delta_temperature_degf": state.delta_temp_degf,
+        "cdu.b51_mg_fail": fail[1],
+        "cdu.b52_ig_fail": fail[0],
+        "cdu.b53_og_fail": fail[2],
+    }
+    for i, a in enumerate("xyz"):
+        out[f"imu.misalignment_{a}_arcsec"] = misalign[i] / ARCSEC
+        out[f"pipa.{a}_counts"] = pipa.counts[i]
+        out[f"pipa.dv_{a}_mps"] = pipa.counts[i] * p.accel.pulse_mps
+        out[f"pipa.v_{a}_mps"] = pipa.velocity_mps[i]
+    for i, g in enumerate(("inner", "middle", "outer")):
+        out[f"cdu.{g}_counts"] = counts[i]
+        out[f"cdu.{g}_rad"] = counts_to_angle(counts[i])
+    for i, (a, b) in enumerate((("x", 12), ("y", 13), ("z", 14))):
+        out[f"pipa.b{b}_{a}_limit"] = pipa.limit_flags[i]
+    return {k: jnp.asarray(v, jnp.float64) for k, v in out.items()}
 
 
 # --- telemetry registry ------------------------------------------------------------------------
@@ -743,8 +737,7 @@ def with_param(params, path: str, value):
 
 
 __all__ = [
-    "ImuParams", "ImuState", "ImuDrive", "ImuCommands", "AlignState", "IMU_CHANNELS", "STATE_CHANNELS",
-    "imu_state_channels", "frame_outputs",
+    "ImuParams", "ImuState", "ImuDrive", "ImuCommands", "AlignState", "IMU_CHANNELS", "imu_state_channels",
     "imu_initial_state", "imu_update", "with_param", "euler_dcm", "euler_angles",
     "gimbal_angles_from_dcm", "body_from_platform", "body_from_m_from_gimbals",
     "uncage_platform_from_desired", "euler_rates_l13", "euler_rates_l1", "rates_from_euler_rates",

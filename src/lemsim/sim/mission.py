@@ -52,7 +52,7 @@ from lemsim.lgc.navigation import lgc_body_from_m, lgc_gravity
 from lemsim.lgc.surface import PROGRAM_ASCENT
 from lemsim.numerics import matvec3
 from lemsim.pgns.cdu import counts_to_angle
-from lemsim.pgns.imu import ImuCommands, ImuDrive, euler_dcm, frame_outputs, imu_initial_state, imu_update
+from lemsim.pgns.imu import ImuCommands, ImuDrive, euler_dcm, imu_initial_state, imu_update
 from lemsim.pytree import pytree_dataclass, replace
 from lemsim.vehicle import dynamics
 from lemsim.vehicle import mass as mass_model
@@ -136,8 +136,8 @@ def _skip(p, s, t0, dt_skip):
                      omega_dot_body_radps2=jnp.zeros(3), specific_force_body_mps2=matvec3(g1, sf_m),
                      time_s=t1, cg_position_body_m=mass.cg_m)
     imu = replace(imu_initial_state(p.imu, drive, key=s.imu.key), platform_from_desired=mis)
-    _, imu_tel = imu_update(p.imu, imu, replace(drive, desired_from_m=refsmmat), ImuCommands.default(), _f(1e-6))
-    imu_out = frame_outputs(imu_tel)
+    _, imu_out = imu_update(p.imu, imu, replace(drive, desired_from_m=refsmmat), ImuCommands.default(), _f(1e-6),
+                            state_channels=False)
     # SKIP-5: the LGC's surface state vector on its own Moon model, its clock, PIPA reference, DAP
     lp, ls = p.lgc, s.lgc
     turn = s_from_m_at(lp.moon, t1).T @ s_from_m_at(lp.moon, t0)

@@ -36,7 +36,7 @@ from lemsim.sensors.landing_radar import LandingRadarParams
 from lemsim.sim.crew import CrewParams, crew_initial
 from lemsim.sim.sensors import sensor_initial
 from lemsim.lgc.conics import state_from_apsides
-from lemsim.pgns.imu import ImuCommands, ImuDrive, ImuParams, euler_dcm, frame_outputs, imu_initial_state, imu_update
+from lemsim.pgns.imu import ImuCommands, ImuDrive, ImuParams, euler_dcm, imu_initial_state, imu_update
 from lemsim.pytree import leaf_paths, replace, replace_path, strong_types
 from lemsim.sim import sequencer as seq
 from lemsim.sim.dispersions import DispersionsSection, check as check_dispersions
@@ -1061,6 +1061,11 @@ def _ascent_refsmmat(lp, res):
     return jnp.where(pa.prelaunch.window_enabled > 0.5, res.refsmmat, fixed)
 
 
+def _imu_frame_outputs(p, imu, drive, cmd, dt):
+    """The IMU outputs a frame carries (``imu_update`` without its state channels), at set-up."""
+    return imu_update(p, imu, drive, cmd, dt, state_channels=False)[1]
+
+
 @functools.lru_cache(maxsize=None)
 def _jit(fn):
     """Set-up runs a few jnp functions once; jitted, they compile once and hit the disk cache
@@ -1321,8 +1326,7 @@ def _build(scn: Scenario, where: list[str]) -> Built:
                                       key=prng_key(scn.run.seed + 1))
     imu0 = replace(imu0, platform_from_desired=mis)
     # the outputs at the epoch: one vanishing frame (1 µs) from the initial state
-    _, imu_tel0 = _jit(imu_update)(params.imu, imu0, drive, ImuCommands.default(), f(1e-6))
-    imu_out0 = frame_outputs(imu_tel0)
+    imu_out0 = _jit(_imu_frame_outputs)(params.imu, imu0, drive, ImuCommands.default(), f(1e-6))
     state = replace(state, refsmmat=f(refsmmat), imu=imu0, imu_out=imu_out0)
     where.append("lgc")
     if scn.lgc is not None:

@@ -92,7 +92,7 @@ class SimState:
     csm: CsmState                   # two-body CSM, propagated from its epoch state (Kepler)
     refsmmat: Array                 # c_ij, desired platform from M (LGC memory, D-20/D-30)
     imu: ImuState                   # sheet L hardware state
-    imu_out: dict                   # the IMU/PSA/CDU outputs of the last frame (pgns.imu.frame_outputs)
+    imu_out: dict                   # the IMU/PSA/CDU outputs of the last frame (imu_update, state_channels=False)
     lgc: LgcState | None            # LGC memory (None without an [lgc] section)
     sensors: SensorState | None     # the sensor stage's last readings (with the LGC)
     crew: CrewState | None          # the scripted crew's memory (with the LGC)

@@ -37,7 +37,7 @@ from lemsim.frames import lvlh_from_m
 from lemsim.displays import visual
 from lemsim.lgc import computer as lgc_computer
 from lemsim.members import any_member
-from lemsim.pgns.imu import ImuDrive, frame_outputs, imu_state_channels, imu_update
+from lemsim.pgns.imu import ImuDrive, imu_state_channels, imu_update
 from lemsim.numerics import matvec3
 from lemsim.pytree import pytree_dataclass, replace
 from lemsim.sim import crew, events, mission, sensors, sequencer
@@ -360,8 +360,7 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
     drive = ImuDrive(body_from_m=g1, desired_from_m=s.refsmmat, omega_body_radps=lem.omega_body_radps,
                      omega_dot_body_radps2=(lem.omega_body_radps - s.lem.omega_body_radps) / dt,
                      specific_force_body_mps2=specific_force_b, time_s=t1, cg_position_body_m=mp1.cg_m)
-    imu_state, imu_tel = imu_update(p.imu, s.imu, drive, u.imu, dt)
-    imu_out = frame_outputs(imu_tel)            # the state's channels are formed with a record
+    imu_state, imu_out = imu_update(p.imu, s.imu, drive, u.imu, dt, state_channels=False)   # (formed with a record)
 
     return SimState(
         frame=s.frame + 1,
@@ -479,7 +478,7 @@ def telemetry(p: SimParams, s: SimState) -> dict:
         out[f"csm.velocity_{a}_mps"] = csm_v[i]
     for i, a in enumerate("wxyz"):
         out[f"true.attitude_q_{a}"] = s.lem.attitude_q[i]
-    out.update(sorted({**s.imu_out, **imu_state_channels(s.imu)}.items()))   # the order of a jitted dict
+    out.update(sorted({**s.imu_out, **imu_state_channels(p.imu, s.imu)}.items()))   # a jitted dict's order
     if s.lgc is not None:
         out.update(lgc_computer.lgc_channels(s.lgc))
         out["lr.slant_range_m"] = s.sensors.lr.slant_range_m
