@@ -343,12 +343,11 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
             dps_propellant_kg=lem.dps_propellant_kg,
             aps_propellant_kg=lem.aps_propellant_kg,
             rcs_propellant_kg=lem.rcs_propellant_kg,
-        )
+        ), jnp.where(hold, frames.quat_to_dcm(q_held), g)   # the attitude matrix of the new quaternion
 
-    lem = jax.lax.cond(any_member(hold), _held, lambda lem: lem, lem)
+    lem, g1 = jax.lax.cond(any_member(hold), _held, lambda lem: (lem, g), lem)
 
-    # 5. the IMU (sheet L) senses the true motion at the end of the frame
-    g1 = frames.quat_to_dcm(lem.attitude_q)
+    # 5. the IMU (sheet L) senses the true motion at the end of the frame (attitude g1)
     r1 = lem.position_m
     flying_sf_b = force_b / mp1.mass_kg
 
