@@ -94,8 +94,12 @@ def _touchdown_figures(td, i: int) -> dict:
             "touchdown_tilt_deg": math.degrees(float(td.tilt_rad[i]))}
 
 
-def _member(tree, i: int, batched: Callable[[str], bool]):
-    return jax.tree_util.tree_map_with_path(lambda kp, x: x[i] if batched(_dotted(kp)) else x, tree)
+def _members(tree, batched: Callable[[str], bool]) -> Callable[[int], object]:
+    """``i -> member i of tree``: the leaves whose dotted path ``batched`` names indexed at ``i``,
+    the others as they are (the paths are read once per tree, not once per member)."""
+    paths, treedef = jax.tree_util.tree_flatten_with_path(tree)
+    leaves = [(x, batched(_dotted(kp))) for kp, x in paths]
+    return lambda i: jax.tree_util.tree_unflatten(treedef, [x[i] if b else x for x, b in leaves])
 
 
 @dataclasses.dataclass
@@ -211,22 +215,23 @@ def run_indices(built, indices, telemetry_stride: int = 0,
         if progress is not None and ended_now:
             progress(ended_now)
     # the summaries, member by member (none left flying: the end time ends every one)
-    p_np = jax.device_get(p)
+    p_member = _members(jax.device_get(p), lambda name: name in dispersed)
     rest = None
     rows = []
-    in_p = lambda name: name in dispersed  # noqa: E731
-    in_s = lambda name: name != "frame"  # noqa: E731
+    s_members: dict = {}                  # id(state tree) -> its member function
     for i in range(len(wanted)):
         why = reason.get(i, "end time")
         st = final_state.get(i)
         if st is None:
             rest = jax.device_get(s) if rest is None else rest
             st = rest
+        if id(st) not in s_members:
+            s_members[id(st)] = (st, _members(st, lambda name: name != "frame"))
         tel_i = {k: np.atleast_1d(v) for k, v in last[i].items()}
         for k in SERIES:
             tel_i[k] = np.concatenate(series[i][k])
         summary = summarize(built.scenario.name, built.scenario.epoch_utc, why, tel_i,
-                            _member(p_np, i, in_p), _member(st, i, in_s))
+                            p_member(i), s_members[id(st)][1](i))
         rows.append(row_of(summary, indices[i], columns, i, why))
     out_tel = {}
     if telemetry_stride:
