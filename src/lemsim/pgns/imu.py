@@ -617,8 +617,8 @@ def imu_state_channels(p: ImuParams, state: ImuState) -> dict:
     """The channels that are functions of the IMU's state and parameters alone: the gimbal and
     drift angles, the true misalignment (the rotation vector of Q), the align enables, the
     temperatures, the CDU counters and fail bits, the PIPA counts, velocities and limit flags.
-    :func:`imu_update` returns them with the others; the simulator's frame carries only
-    :func:`frame_outputs` and forms these when it makes a record (the same values)."""
+    :func:`imu_update` returns them with the others; the simulator's frame carries only the
+    others (``state_channels=False``) and forms these when it makes a record (the same values)."""
     gimbals, angles, pipa = state.gimbal_angles_rad, state.drift_angles_rad, state.pipa
     misalign = rotation_vector(state.platform_from_desired)
     ta, tg, _ = temperatures(p.temperature, state.delta_temp_degf)
