@@ -75,6 +75,13 @@ def leaf_paths(obj: Any, prefix: str = "") -> list[str]:
     return out
 
 
+def tree_where(cond, a, b):
+    """Leaf-wise ``jnp.where(cond, a, b)`` over two pytrees of the same structure."""
+    import jax.numpy as jnp
+
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(cond, x, y), a, b)
+
+
 def dotted(keypath) -> str:
     """A ``jax.tree_util`` key path spelt as ``replace_path`` spells it (``"imu.gyro.bias"``; a
     sequence index as its number: ``"sensors.lr_beams.0"``)."""

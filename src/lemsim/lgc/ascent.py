@@ -36,14 +36,13 @@ instant (Luminary calls it TBUP), so A_T(now) = V_e/τ.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 from jax import lax
 
 from lemsim.lgc.ascent_prelaunch import PrelaunchParams, PrelaunchResult, empty_result
 from lemsim.lgc.descent import DPS_FTP_THRUST_N, _safe_norm, _unit, guidance_coefficients  # NaN-safe norm, unit
 from lemsim.numerics import dot3, matvec3, ordered_sum
-from lemsim.pytree import pytree_dataclass, replace
+from lemsim.pytree import pytree_dataclass, replace, tree_where
 
 Array = jnp.ndarray
 
@@ -521,7 +520,7 @@ def ascent_guidance(p: AscentParams, st: AscentState, r, v, gravity_fn, mu, site
     cutoff = jnp.where(due, t_s + jnp.maximum(tgo - t_e, 0.0), st.cutoff_time_s)
     new = replace(st, phase=phase, tgo_s=tgo, vg_mps=vg, u_cmd=u, burnout_m=r_bo, required_velocity_mps=v_req,
                   cutoff_time_s=cutoff, tail_off_s=t_e, ve_mps=ve, tau_s=tau, fit_ok=fit_use, lambert_valid=valid)
-    return jax.tree_util.tree_map(lambda a, c: jnp.where(active, a, c), new, st)
+    return tree_where(active, new, st)
 
 
 def ascent_fit_sample(st: AscentState, t_s, dv_sensed_mps, dt_cycle, engine_on, settle_s=10.0) -> AscentState:

@@ -105,7 +105,7 @@ from lemsim.units import LB
 from lemsim.vehicle.propulsion import PropulsionParams
 from lemsim.world.moon import ROTATION_RATE_RADPS, MoonRotation, moon_omega_m, s_from_m_at
 from lemsim.pgns.cdu import counts_to_angle
-from lemsim.pytree import pytree_dataclass, replace
+from lemsim.pytree import pytree_dataclass, replace, tree_where
 from lemsim.sensors.landing_radar import LandingRadarParams, body_from_antenna
 
 Array = jnp.ndarray
@@ -350,7 +350,7 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
     coast = (p.alarms.coast_on_pipa_fail > 0.5) & (inp.discretes.pipa_fail > 0.5)
     nav_new = nav_update(p.nav, ls.nav, jnp.where(coast, ls.nav.pipa_counts, inp.pipa_counts), refsmmat, dt_cycle)
     nav_new = replace(nav_new, pipa_counts=_f(inp.pipa_counts))
-    nav = jax.tree_util.tree_map(lambda a, b: jnp.where(frame > 0, a, b), nav_new, ls.nav)
+    nav = tree_where(frame > 0, nav_new, ls.nav)
     dv_sensed = jnp.linalg.norm(nav.delta_v_mps) * (frame > 0)
     mass = jnp.where(ls.engine_on > 0.5, ls.mass_kg * jnp.exp(-dv_sensed / p.dps_exhaust_velocity_mps),
                      ls.mass_kg)
@@ -405,7 +405,7 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
         g0 = df.select_initialize(p.guidance_law, p.targets, p.flown, nav_in,
                                   dg.rotate_by_rotation_vector(site_epoch_g, back),
                                   dg.rotate_by_rotation_vector(down_epoch_g, back), w_g, t_s=t)
-        return jax.tree_util.tree_map(lambda a, b: jnp.where(restart, a, b), g0, g)
+        return tree_where(restart, g0, g)
 
     # computed only in the cycles where some member restarts (members.any_member)
     gs_in = jax.lax.cond(any_member(restart), _initialize, lambda g: g, gs)
@@ -414,7 +414,7 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
     gs_new, out = df.select_cycle(p.guidance_law, targets, p.flown, gs_in, nav_in,
                                   jnp.where(restart, 0.0, dt_cycle))
     # the DOI program keeps the descent guidance as it was (its phase is set by _doi_frame)
-    gs_new = jax.tree_util.tree_map(lambda a, b: jnp.where(descent_program, a, b), gs_new, gs)
+    gs_new = tree_where(descent_program, gs_new, gs)
     # 5. crew inputs: ENGINE STOP, LPD entry (once, in phase 2), roll bias, rate of descent
     body_from_g_est = g_est @ refsmmat.T
     crew = inp.crew
@@ -436,10 +436,8 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
     engine = active & (out.engine_off < 0.5)
     rod_now = active & (out.engine_off < 0.5) & (gs_new.phase >= dg.PHASE_HOVER_APPROACH) & (crew.rod_mode > 0.5)
     entering = rod_now & (ls.rod_active < 0.5)
-    rod = jax.tree_util.tree_map(lambda a, b: jnp.where(entering, a, b), rod_initial(disp.altitude_rate_mps),
-                                 ls.rod)
-    rod = jax.tree_util.tree_map(lambda a, b: jnp.where(rod_now, a, b), rod_update(p.dap, rod, crew.rod_clicks),
-                                 rod)
+    rod = tree_where(entering, rod_initial(disp.altitude_rate_mps), ls.rod)
+    rod = tree_where(rod_now, rod_update(p.dap, rod, crew.rod_clicks), rod)
     up_g = nav_in.position_m / jnp.linalg.norm(nav_in.position_m)
     cos_tilt = jnp.dot(out.body_from_g_cmd[0], up_g)
     thr_rod = rod_throttle(p.dap, rod, disp.altitude_rate_mps, jnp.linalg.norm(nav_in.gravity_mps2),
@@ -487,7 +485,7 @@ def _rendezvous_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, g_es
     begin = (rs.stage == rdv.STAGE_OFF) & (((pr.auto_start > 0.5) & asc_done) | (t >= pr.start_time_s - 1e-9))
     t_i = jnp.where(jnp.isfinite(pr.intercept_time_s), pr.intercept_time_s, asc_g.intercept_time(pa, ls.ascent))
     nav = ls.nav
-    rs = rdv._sel(begin, rdv.start(pr, rs, nav.position_m, nav.velocity_mps, refsmmat, t, t_i, gim), rs)
+    rs = tree_where(begin, rdv.start(pr, rs, nav.position_m, nav.velocity_mps, refsmmat, t, t_i, gim), rs)
     active = rs.stage > rdv.STAGE_OFF
     # the burns' sensed ΔV (the cycle's PIPA ΔV while the burn's jets or the APS fired)
     rs = rdv.add_sensed_dv(rs, dv_sensed)
@@ -504,7 +502,7 @@ def _rendezvous_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, g_es
     nav = replace(nav, position_m=r_new, velocity_mps=v_new, gravity_mps2=lgc_gravity(p.nav, r_new))
     rs_g = rdv.guidance_cycle(pr, rs, nav.position_m, nav.velocity_mps, pa.csm_position_m, pa.csm_velocity_mps,
                               pa.csm_epoch_s, pa.plane_normal_m, g_est, refsmmat, gim, t, mu)
-    rs = rdv._sel(active, rs_g, rs)
+    rs = tree_where(active, rs_g, rs)
     att = jnp.where(begin, g_est, ls.att_cmd_body_from_m)
     return replace(ls, rendezvous=rs, nav=nav, att_cmd_body_from_m=att)
 
@@ -520,7 +518,7 @@ def _rendezvous_dap(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, g_est)
     rs_new, att, jets = rdv.dap_cycle(pr, rs, dv, g_est, refsmmat, ls.mass_kg, p.dap.translation_select,
                                       p.dap.jet_failed, tail, p.dap.cycle_s)
     active = rs.stage > rdv.STAGE_OFF
-    rs_new = rdv._sel(active, rs_new, rs)
+    rs_new = tree_where(active, rs_new, rs)
     steer = active & ((rs.burn == rdv.BURN_ORIENT) | (rs.burn == rdv.BURN_THRUST))
     att_cmd = jnp.where(steer, att, ls.att_cmd_body_from_m)
     jets = jnp.where(active, jets, 0.0)
@@ -556,8 +554,7 @@ def _ascent_cycle(p: LgcParams, ls_old: LgcState, ls: LgcState, inp: LgcInputs, 
     nav = ls.nav
 
     def _program(a):                             # the start, the N-43 sample and the guidance cycle
-        a = jax.tree_util.tree_map(lambda x, y: jnp.where(start, x, y),
-                                   asc_g.ascent_start(pa, a, t, engine, surface, mu), a)
+        a = tree_where(start, asc_g.ascent_start(pa, a, t, engine, surface, mu), a)
         a = asc_g.ascent_fit_sample(a, t, dv_sensed, dt_cycle, burning & ~start)
         return asc_g.ascent_guidance(pa, a, nav.position_m, nav.velocity_mps, lambda x: lgc_gravity(p.nav, x), mu,
                                      p.nav.site_radius_m, t, mass, dt_cycle)
@@ -599,7 +596,7 @@ def _doi_frame(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, do_lgc, dt)
     ds = ls.doi
     ds_cyc = di.doi_cycle(p.doi, ds, nav.position_m, nav.velocity_mps, lgc_gravity(p.nav, nav.position_m),
                           p.nav.mu_m3ps2, t)
-    ds = jax.tree_util.tree_map(lambda a, b: jnp.where(do_lgc, a, b), ds_cyc, ds)
+    ds = tree_where(do_lgc, ds_cyc, ds)
     dv = pipa_delta_v_m(p.nav, nav, inp.pipa_counts, refsmmat)
     ds, engine, throttle = di.doi_frame(p.doi, ds, t, dt, dv, ls.mass_kg, p.targets.throttle.rated_thrust_n,
                                         ls.throttle_cmd, p.targets.throttle.min_fraction)
@@ -674,8 +671,8 @@ def lgc_after_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, frame, dt, refsm
     ls = jax.lax.cond(do_doi, lambda x: _doi_frame(p, x, inp, refsmmat, did_cycle, dt), lambda x: x, ls)
     do_asc = on & (ls.ascent.phase > 0.5)
     # a real branch in a batch too (members.any_member): each member keeps its own by the where
-    ls = jax.lax.cond(any_member(do_asc), lambda x: jax.tree_util.tree_map(
-        lambda a, b: jnp.where(do_asc, a, b), _ascent_frame(p, x, inp, dt), x), lambda x: x, ls)
+    ls = jax.lax.cond(any_member(do_asc), lambda x: tree_where(do_asc, _ascent_frame(p, x, inp, dt), x),
+                      lambda x: x, ls)
     phase = ls.guidance.phase
     flying = (phase > dg.PHASE_INACTIVE) & (phase < dg.PHASE_TOUCHDOWN)
     descent = flying & (ls.program < 0.5)

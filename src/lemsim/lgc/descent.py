@@ -48,7 +48,7 @@ import jax.numpy as jnp
 from lemsim import units
 from lemsim.frames import euler_to_dcm
 from lemsim.numerics import event_select, value_with_derivative
-from lemsim.pytree import pytree_dataclass, replace, static_field
+from lemsim.pytree import pytree_dataclass, replace, static_field, tree_where
 from lemsim.world import moon
 
 PHASE_INACTIVE = 0.0
@@ -508,9 +508,9 @@ def regula_falsi_tgo(margin_fn: Callable, tgo_guess, tgo_step, n_scan: int, n_re
 
     down, up = scan(grids[0], dgrids[0]), scan(grids[1], dgrids[1])
     prefer_down = d0 >= 0.0
-    first = jax.tree_util.tree_map(lambda x, y: jnp.where(prefer_down, x, y), down, up)
-    second = jax.tree_util.tree_map(lambda x, y: jnp.where(prefer_down, y, x), down, up)
-    pick = jax.tree_util.tree_map(lambda x, y: jnp.where(first[0], x, y), first, second)
+    first = tree_where(prefer_down, down, up)
+    second = tree_where(prefer_down, up, down)
+    pick = tree_where(first[0], first, second)
     found, a, fa, b, fb, last = pick
     exact = fa == 0.0
 
@@ -830,7 +830,7 @@ def guidance_cycle(targets: DescentTargets, state: GuidanceState, nav: NavInput,
     r_d, v_d = phase_target_g(target, st, t + jnp.maximum(tgo, 0.0))
     c_new = guidance_coefficients(nav.position_m, nav.velocity_mps, r_d, v_d, tgo)
     update = powered & ((tgo >= target.tgo_min_s) | reinit)
-    coeffs = jax.tree_util.tree_map(lambda n, o: jnp.where(update, n, o), c_new, state.coeffs)
+    coeffs = tree_where(update, c_new, state.coeffs)
     a_guid = commanded_thrust_acceleration(coeffs, nav.gravity_mps2, jnp.maximum(tgo, 0.0))
 
     site_now, _ = site_at(st, t)
@@ -1016,6 +1016,6 @@ def redesignate(targets: DescentTargets, state: GuidanceState, nav: NavInput, bo
     r_d, v_d = phase_target_g(targets.phase2, st, st.t_s + jnp.maximum(tgo, 0.0))
     c_new = guidance_coefficients(nav.position_m, nav.velocity_mps, r_d, v_d, tgo)
     upd = apply & (tgo >= targets.phase2.tgo_min_s)
-    coeffs = jax.tree_util.tree_map(lambda n, o: jnp.where(upd, n, o), c_new, st.coeffs)
+    coeffs = tree_where(upd, c_new, st.coeffs)
     res = replace(res, valid=(apply).astype(jnp.float64))
     return replace(st, coeffs=coeffs), res

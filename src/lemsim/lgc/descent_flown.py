@@ -47,7 +47,7 @@ import jax.numpy as jnp
 
 from lemsim.lgc import descent as dg
 from lemsim.numerics import event_select
-from lemsim.pytree import pytree_dataclass, replace, static_field
+from lemsim.pytree import pytree_dataclass, replace, static_field, tree_where
 from lemsim.world import moon
 
 LAW_SEED = 0.0
@@ -301,12 +301,10 @@ def throttle_command(thrust_required_n, at_ftp, pad: FlownPadLoad, p: dg.Throttl
 
 # --- initialisation and the 2-s cycle --------------------------------------------------------------
 
-def _select(flag, a, b):
-    return jax.tree_util.tree_map(lambda x, y: jnp.where(flag, x, y), a, b)
 
 
 def _phase_target(pad: FlownPadLoad, phase) -> TargetSet:
-    return _select(phase >= dg.PHASE_VISIBILITY, pad.approach, pad.braking)
+    return tree_where(phase >= dg.PHASE_VISIBILITY, pad.approach, pad.braking)
 
 
 def _pass(pad: FlownPadLoad, target: TargetSet, frame_g, site_g, nav: dg.NavInput, omega_g, guess_s, n: int):

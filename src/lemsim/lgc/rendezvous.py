@@ -51,7 +51,6 @@ auto-track on. All switches are array leaves; fixed-size schedules (inf: unused)
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -60,7 +59,7 @@ from lemsim.lgc.kepler import kepler_universal
 from lemsim.lgc.lambert import lambert
 from lemsim.numerics import dot3, matvec3
 from lemsim.pgns.imu import euler_angles, euler_dcm
-from lemsim.pytree import pytree_dataclass, replace
+from lemsim.pytree import pytree_dataclass, replace, tree_where
 from lemsim.sensors.rendezvous_radar import pointing_angles
 from lemsim.units import DEG, FT, LBF
 
@@ -216,8 +215,6 @@ def rendezvous_initial() -> RendezvousState:
         rr_cmd_rad=jnp.zeros(2))
 
 
-def _sel(c, a, b):
-    return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)
 
 
 # --- MC-14, MC-15 -----------------------------------------------------------------------------
@@ -367,10 +364,10 @@ def guidance_cycle(p: RendezvousParams, rs: RendezvousState, r_m, v_m, csm_r0, c
                  gate=rs.gate + gate_due.astype(jnp.float64), t_i_s=t_i,
                  stage=jnp.where(brake_due, STAGE_STATIONKEEP, rs.stage))
     logged = _log_burn(rs, t_s, jnp.where(corr_new, dv, jnp.sqrt(dot3(v_rel, v_rel))))
-    rs = _sel(new_burn, replace(logged, burn=jnp.where(steer_new, BURN_ORIENT, BURN_TRANSLATE),
-                                lambert_target=corr_new.astype(jnp.float64),
-                                engine=jnp.where(steer_new, engine_choice(p, dv), ENGINE_RCS4), burn_start_s=_f(t_s),
-                                burn_dv_mps=_f(0.0), gimbal_cmd_rad=gimbal_rad), rs)
+    rs = tree_where(new_burn, replace(logged, burn=jnp.where(steer_new, BURN_ORIENT, BURN_TRANSLATE),
+                                      lambert_target=corr_new.astype(jnp.float64),
+                                      engine=jnp.where(steer_new, engine_choice(p, dv), ENGINE_RCS4),
+                                      burn_start_s=_f(t_s), burn_dv_mps=_f(0.0), gimbal_cmd_rad=gimbal_rad), rs)
     # V̄_G of the burn in progress (corrections: Lambert to T_I each cycle; braking and holding: v_rel)
     steering = (rs.burn == BURN_ORIENT) | (rs.burn == BURN_THRUST)
     vg = jnp.where(rs.burn == BURN_NONE, 0.0, jnp.where(rs.lambert_target > 0.5, vg_lam, v_rel))

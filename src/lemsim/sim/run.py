@@ -30,9 +30,9 @@ import numpy as np
 
 from lemsim import jitcache
 from lemsim.members import any_member, in_batch, members_axis
-from lemsim.pytree import dotted
+from lemsim.pytree import dotted, tree_where
 from lemsim.sim.state import Inputs, SimParams, SimState
-from lemsim.sim.step import advance, jax_tree_where, step, telemetry
+from lemsim.sim.step import advance, step, telemetry
 from lemsim.sim.telemetry import channel_map
 
 
@@ -151,7 +151,7 @@ def records_to_end(advance_record: Callable, observe: Callable, p, s, length: in
         st, done = c
         st1 = advance_record(p, st, any_member(~done))
         if in_batch():          # static; a single run that has ended flew no frame: nothing to hold
-            held = jax_tree_where(done, st, st1)
+            held = tree_where(done, st, st1)
             # the frame counter is the batch's clock (one for all members): it runs on
             st1 = dataclasses.replace(held, frame=st1.frame)
         tel = observe(p, st1)

@@ -39,7 +39,7 @@ from lemsim.lgc import computer as lgc_computer
 from lemsim.members import any_member
 from lemsim.pgns.imu import ImuDrive, imu_state_channels, imu_update
 from lemsim.numerics import matvec3
-from lemsim.pytree import pytree_dataclass, replace
+from lemsim.pytree import pytree_dataclass, replace, tree_where
 from lemsim.sim import crew, events, mission, sensors, sequencer
 from lemsim.sim.state import Inputs, SimParams, SimState, Touchdown, time_s
 from lemsim.vehicle import dynamics
@@ -99,7 +99,7 @@ def _frame_start(p: SimParams, s: SimState, taken=None):
             tel = telemetry(p, s)
             chv = {c: tel[c] for c in used}
         advanced = events.advance(p.events, sw, t, chv)
-        sw = advanced if taken is None else jax_tree_where(taken, sw, advanced)
+        sw = advanced if taken is None else tree_where(taken, sw, advanced)
         p = events.effective_params(p, sw)
     return p, s, t, sw
 
@@ -202,7 +202,7 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
         antenna_cmd = jnp.where(taken, sampled.antenna_cmd, lgc_computer.lr_antenna_command(s.lgc))
         if p.rendezvous_radar is not None:      # static: the antenna drives every frame
             driven = _rr_drive(p, s, s.sensors, g0, *_csm_transponder(p, s, t))
-            sensors_state = replace(s.sensors, rr_state=jax_tree_where(taken, s.sensors.rr_state, driven.rr_state))
+            sensors_state = replace(s.sensors, rr_state=tree_where(taken, s.sensors.rr_state, driven.rr_state))
             s = replace(s, sensors=sensors_state)
         inputs = _lgc_inputs(p, s, sw, t, sampled, antenna_cmd)
         sw = events.clear_crew_clicks(p, sw, sample)
@@ -328,7 +328,7 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
             position_s_m=pos_contact_s,
             body_from_s=g @ a_sm.T,
         )
-        return jax_tree_where(contact, new_td, td)
+        return tree_where(contact, new_td, td)
 
     td = jax.lax.cond(any_member(contact), _touchdown, lambda td: td, td)
     hold = landed > 0.5
@@ -407,14 +407,11 @@ def advance(p: SimParams, s: SimState, u: Inputs, frames, go=True) -> SimState:
         first = st.frame
         upto = jnp.minimum((first // period + 1) * period, end)     # the next sampling frame
         return jax.lax.fori_loop(first, upto, lambda i, x: frame_rest(
-            p, x, u, jax_tree_where(i == first, sampled, not_sampled())), st)
+            p, x, u, tree_where(i == first, sampled, not_sampled())), st)
 
     return jax.lax.while_loop(lambda st: st.frame < end, segment, s)
 
 
-def jax_tree_where(cond, a, b):
-    """Leaf-wise ``where(cond, a, b)`` over two pytrees of the same structure."""
-    return jax.tree_util.tree_map(lambda x, y: jnp.where(cond, x, y), a, b)
 
 
 def telemetry(p: SimParams, s: SimState) -> dict:
