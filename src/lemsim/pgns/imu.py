@@ -561,7 +561,7 @@ def imu_update(params: ImuParams, state: ImuState, drive: ImuDrive, cmd: ImuComm
     pipa = pipa_step(p.accel, s.pipa, a_out, noise_dv, dt, cmd.reset_velocity)
     b18 = pipa_fail_b18(p.accel, pipa)
 
-    ta, tg, b5 = temperatures(p.temperature, d_temp)
+    b5 = temperatures(p.temperature, d_temp)[2]    # (TA, TG: imu_state_channels)
 
     new = ImuState(
         platform_from_m=plat, reference_from_m=p_ref, drift_angles_rad=angles, platform_from_desired=q,

@@ -282,7 +282,7 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
 
     # 3. true motion
     held = prop.held_forces(pp, throttle_mean, gimbal, aps_mean, duty, staged)
-    force_b = prop.about_cg(held, mp0.cg_m)[0]
+    force_b = prop.engine_sums(held)[0]           # the frame's body-axis force (no point needed)
     lem = dynamics.rk4_step(s.lem, controls, mtab, pp, p.gravity, dt, p.moon, t, held=held, frame_mass=mp0)
     mp1 = mass_model.mass_properties(mtab, lem.dps_propellant_kg, lem.aps_propellant_kg,
                                      lem.rcs_propellant_kg, staged)
