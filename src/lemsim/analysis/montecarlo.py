@@ -218,7 +218,7 @@ def run_indices(built, indices, telemetry_stride: int = 0,
     p_member = _members(jax.device_get(p), lambda name: name in dispersed)
     rest = None
     rows = []
-    s_members: dict = {}                  # id(state tree) -> its member function
+    s_members: dict = {}                  # id(state tree) -> its member function (each tree stays referenced)
     for i in range(len(wanted)):
         why = reason.get(i, "end time")
         st = final_state.get(i)
@@ -226,12 +226,12 @@ def run_indices(built, indices, telemetry_stride: int = 0,
             rest = jax.device_get(s) if rest is None else rest
             st = rest
         if id(st) not in s_members:
-            s_members[id(st)] = (st, _members(st, lambda name: name != "frame"))
+            s_members[id(st)] = _members(st, lambda name: name != "frame")
         tel_i = {k: np.atleast_1d(v) for k, v in last[i].items()}
         for k in SERIES:
             tel_i[k] = np.concatenate(series[i][k])
         summary = summarize(built.scenario.name, built.scenario.epoch_utc, why, tel_i,
-                            p_member(i), s_members[id(st)][1](i))
+                            p_member(i), s_members[id(st)](i))
         rows.append(row_of(summary, indices[i], columns, i, why))
     out_tel = {}
     if telemetry_stride:
