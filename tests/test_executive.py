@@ -300,3 +300,66 @@ def test_a_run_flies_no_record_after_its_end_and_a_batch_holds_each_member_there
         for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(singles[i]), jax.tree_util.tree_leaves(sb)):
             if jax.tree_util.keystr(path) != ".frame":
                 assert np.array_equal(np.asarray(a), np.asarray(b)[i], equal_nan=True), (i, jax.tree_util.keystr(path))
+
+
+def test_a_fall_onto_raised_terrain_below_a_higher_peak_touches_down_on_it_alone_and_in_a_batch():
+    """The contact test looks at the terrain under the LEM only within ``step.CONTACT_SEARCH_M``
+    of the grid's highest point (above it no contact is possible). A free fall from 300 m above a
+    100-m plateau whose grid also holds a 300-m peak and the sphere itself (the search starts 50 m
+    into the fall) touches
+    down on the plateau at the free-fall time and speed of the 300-m drop, the contact point on the
+    plateau; a batch of that fall and a 40-m one (searching from the start) equals the two runs
+    one by one, record by record."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from mc_scenarios import drop
+
+    from lemsim.sim.step import CONTACT_SEARCH_M
+    from lemsim.world.terrain import grid_terrain
+
+    plateau, peak = 100.0, 300.0
+    builts = [scenario.build(scenario.parse(drop(height_m=h, sink_mps=0.0, drift_mps=(0.0, 0.0))))
+              for h in (400.0, 140.0)]
+    p0 = builts[0].params
+    r_s = np.asarray(p0.moon.s_from_m0) @ np.asarray(builts[0].state.lem.position_m)
+    lat, lon = np.arctan2(r_s[2], np.hypot(r_s[0], r_s[1])), np.arctan2(r_s[1], r_s[0])
+    # the grid starts 170 m north and east of the LEM, so its first point, the plateau, holds under it
+    # (clamped); the peak is 17 km east, the reference sphere (height 0) 17 km north
+    ground = grid_terrain([[plateau, peak], [0.0, peak]], lat + 1e-4, 0.01, lon + 1e-4, 0.01)
+    runs = [(replace(b.params, terrain=ground, gravity=spherical_gravity()), b.state) for b in builts]
+    p, s = runs[0]
+    h0 = float(initial_telemetry(p, s)["true.altitude_m"])    # the body origin above the plateau
+    assert h0 - CONTACT_SEARCH_M > peak - plateau - 10.0 and h0 < peak       # the search opens mid-fall
+    cfg = RunConfig(frames_per_record=2, records_per_chunk=50, duration_s=30.0)
+    final, reason, _ = run(p, s, cfg)
+    assert reason == "touchdown"
+    mu, radius = float(p.mu_m3ps2), float(p.terrain.reference_radius_m)
+    r_td = radius + plateau
+    g_mid = mu / (r_td + 0.5 * h0) ** 2
+    t_fall = np.sqrt(2.0 * h0 / g_mid)                       # uniform g at mid-height: ≤ 3 ms off here
+    v_fall = np.sqrt(2.0 * mu * (1.0 / r_td - 1.0 / (r_td + h0)))
+    dt = float(p.dt_s)
+    td = final.touchdown
+    assert t_fall - 0.005 <= float(td.time_s) <= t_fall + dt
+    assert v_fall - 1e-3 <= float(td.vertical_speed_mps) <= v_fall + mu / r_td ** 2 * dt
+    # the recorded point is the CG's at the contact instant: the CG's height over the body origin above it
+    cg_over_origin = np.linalg.norm(r_s) - (r_td + h0)
+    assert 0.5 < cg_over_origin < 5.0
+    assert abs(np.linalg.norm(np.asarray(td.position_s_m)) - (r_td + cg_over_origin)) < 1e-3
+
+    pb = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[r[0] for r in runs])
+    sb = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[r[1] for r in runs])
+    records = 250                                              # 25 s: both on the plateau
+    _, tel_b = run_batch(pb, sb, frames_per_record=2, records=records, records_per_chunk=50)
+    fn = chunk_function(2, 50)
+    for k, (pk, sk) in enumerate(runs):
+        parts = []
+        for _ in range(records // 50):
+            sk, tel = fn(pk, sk, Inputs.none())
+            parts.append(tel)
+        for name in parts[0]:
+            single = np.concatenate([np.asarray(t[name]) for t in parts])
+            assert np.array_equal(single, tel_b[name][k], equal_nan=True), (k, name)
+    landed = tel_b["true.landed"]
+    assert landed[0, -1] == 1.0 and landed[1, -1] == 1.0 and np.argmax(landed[1]) < np.argmax(landed[0])

@@ -50,6 +50,10 @@ from lemsim.world.gravity import gravity_m
 from lemsim.world.moon import latlon_from_s, moon_omega_m, s_from_m_at
 from lemsim.world.terrain import altitude_above_terrain_m
 
+#: within this height above the highest terrain point the contact test looks at the terrain
+#: under the LEM (above it there can be no contact in the frame; docs/performance.md)
+CONTACT_SEARCH_M = 50.0
+
 
 def _mass(mass_p, s: SimState):
     """Mass properties of the state's propellant loads (``mass_p``: the parts or their table)."""
@@ -290,19 +294,26 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
 
     # 4. surface contact
     t1 = t + dt
-    a_sm = s_from_m_at(p.moon, t1)
     w_m = moon_omega_m(p.moon)
     g = frames.quat_to_dcm(lem.attitude_q)
     r_o = lem.position_m - g.T @ mp1.cg_m
     r_o_norm = jnp.linalg.norm(r_o)
     up = r_o / r_o_norm
-    altitude = altitude_above_terrain_m(p.terrain, a_sm @ r_o)
+    # the terrain under the LEM (and the Moon's orientation it needs) only where some member is
+    # within CONTACT_SEARCH_M of the highest terrain point (members.any_member); higher, the
+    # altitude only decides that there is no contact, and its lower bound above that point does
+    altitude_bound = r_o_norm - p.terrain.reference_radius_m - jnp.max(p.terrain.heights_m)
+    altitude = jax.lax.cond(
+        any_member(altitude_bound < CONTACT_SEARCH_M),
+        lambda _: altitude_above_terrain_m(p.terrain, s_from_m_at(p.moon, t1) @ r_o),
+        lambda _: altitude_bound, None)
     v_rel = lem.velocity_mps - jnp.cross(w_m, lem.position_m)
     v_up = jnp.dot(v_rel, up)
     was_landed = s.landed > 0.5
     contact = (altitude <= 0.0) & ~was_landed
 
     def _liftoff(_):                            # on the surface: the thrust lifts the LEM off its weight
+        a_sm = s_from_m_at(p.moon, t1)
         thrust_up = jnp.dot(g.T @ force_b, up)
         weight = -mp1.mass_kg * jnp.dot(gravity_m(p.gravity, r_o, a_sm), up)
         return was_landed & (thrust_up > weight)
@@ -317,6 +328,7 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
     # point that far back along the velocity, on the surface — continuous (and differentiable)
     # in every parameter across a change of the contact frame
     def _touchdown(td):
+        a_sm = s_from_m_at(p.moon, t1)
         v_up_safe = jnp.where(v_up < -1e-9, v_up, -1e-9)
         tau = jnp.clip(altitude / v_up_safe, 0.0, dt)
         pos_contact_s = a_sm @ (lem.position_m - v_rel * tau - (altitude - v_up * tau) * up)
@@ -334,6 +346,7 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
     hold = landed > 0.5
 
     def _held(lem):                             # landed: at rest on the surface where it touched down
+        a_sm = s_from_m_at(p.moon, t1)
         pos_held, vel_held, q_held, w_held = dynamics.at_rest_on_the_moon(td.position_s_m, td.body_from_s, a_sm, w_m)
         return dynamics.RigidState(
             position_m=jnp.where(hold, pos_held, lem.position_m),
@@ -352,6 +365,7 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
     flying_sf_b = force_b / mp1.mass_kg
 
     def _on_surface(_):                         # at rest: the surface's reaction to gravity and the Moon's turn
+        a_sm = s_from_m_at(p.moon, t1)
         surface_sf_m = jnp.cross(w_m, jnp.cross(w_m, r1)) - gravity_m(p.gravity, r1, a_sm)
         return jnp.where(hold, g1 @ surface_sf_m, flying_sf_b)
 
