@@ -8,8 +8,10 @@ real branch, only in the frames where some member needs it, and each member stil
 result by ``jnp.where``. Outside a batch it is the predicate itself, so a single run and each
 member of a batch compute the same values bit for bit.
 
-``sim.run``'s batch chunk traces the step inside :func:`members_axis` with the same name given
-to ``vmap``'s ``axis_name``.
+``sim.run``'s batch chunk traces inside :func:`members_axis`; its loops run over the whole batch
+and only the per-member work (a frame, a record's telemetry) is vmapped (:func:`per_member`, the
+same axis name), so ``vmap`` batches each function once instead of through the loops' batching
+rules.
 """
 
 from __future__ import annotations
@@ -24,18 +26,13 @@ _AXIS: contextvars.ContextVar = contextvars.ContextVar("lemsim_members_axis", de
 
 
 @contextlib.contextmanager
-def members_axis(name: str):
+def members_axis(name: str = "members"):
     """Trace the enclosed ``vmap(..., axis_name=name)`` as a batch of members."""
     token = _AXIS.set(name)
     try:
         yield name
     finally:
         _AXIS.reset(token)
-
-
-def in_batch() -> bool:
-    """Whether a batch is being traced (static)."""
-    return _AXIS.get() is not None
 
 
 def any_member(pred):
@@ -45,3 +42,16 @@ def any_member(pred):
     if name is None:                            # static: traced outside a batch
         return pred
     return jax.lax.psum(jnp.asarray(pred).astype(jnp.int32), name) > 0
+
+
+def per_member(fn, in_axes, out_axes):
+    """``fn`` vmapped over the members of the batch being traced (:func:`members_axis`: its name
+    is ``vmap``'s ``axis_name``, so :func:`any_member` inside ``fn`` reduces over the batch)."""
+    return jax.vmap(fn, in_axes=in_axes, out_axes=out_axes, axis_name=_AXIS.get())
+
+
+def member_where(c, a, b):
+    """Leaf-wise ``where`` over two pytrees of batched leaves, ``c`` one flag per member (the
+    leading axis of every leaf): member ``i`` of ``a`` where ``c[i]``, else of ``b``."""
+    return jax.tree_util.tree_map(
+        lambda x, y: jnp.where(jnp.reshape(c, jnp.shape(c) + (1,) * (jnp.ndim(x) - jnp.ndim(c))), x, y), a, b)

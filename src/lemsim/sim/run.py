@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from lemsim import jitcache
-from lemsim.members import any_member, in_batch, members_axis
+from lemsim.members import member_where, members_axis, per_member
 from lemsim.pytree import dotted, tree_where
 from lemsim.sim.state import Inputs, SimParams, SimState
 from lemsim.sim.step import advance, step, telemetry
@@ -138,27 +138,32 @@ def end_code(tel: dict, was_landed, stops):
     return jnp.where(touchdown, END_TOUCHDOWN, jnp.where(dry, END_PROPELLANT, END_NONE)).astype(jnp.int32)
 
 
-def records_to_end(advance_record: Callable, observe: Callable, p, s, length: int, stops, ended):
+def records_to_end(advance_record: Callable, observe: Callable, p, s, length: int, stops, ended, members=None):
     """``length`` records by ``lax.scan``: each ``advance_record(p, s, go) -> state`` (no frames
     where ``go`` is false, ``sim.step.advance``), then ``observe(p, state) -> telemetry`` and its
     :func:`end_code`. Once a run has ended (``ended``, or a code in this scan) it flies no more:
-    its state holds at its end record's, and its later records repeat that record (a batch whose
-    members have all ended flies no frame, :func:`lemsim.members.any_member`; one still flying
-    flies them all and the ended ones keep their held state, but for the frame counter, which a
-    batch shares). Returns (state, telemetry of (length,) arrays, codes)."""
+    its state holds at its end record's, and its later records repeat that record. ``members``:
+    a batch's (params axes, state axes) (:func:`batch_axes`; ``ended`` one flag per member):
+    ``observe`` runs vmapped over the members, and a batch whose members have all ended flies no
+    frame; one still flying flies them all and the ended ones keep their held state, but for the
+    frame counter, which a batch shares. Returns (state, telemetry of (length,) arrays — a batch:
+    (members, length) —, codes)."""
+    observe_ = observe if members is None else per_member(observe, members, 0)
 
     def one(c, _):
         st, done = c
-        st1 = advance_record(p, st, any_member(~done))
-        if in_batch():          # static; a single run that has ended flew no frame: nothing to hold
-            held = tree_where(done, st, st1)
+        st1 = advance_record(p, st, ~done if members is None else jnp.any(~done))
+        if members is not None:  # a single run that has ended flew no frame: nothing to hold
+            held = member_where(done, dataclasses.replace(st, frame=None), dataclasses.replace(st1, frame=None))
             # the frame counter is the batch's clock (one for all members): it runs on
             st1 = dataclasses.replace(held, frame=st1.frame)
-        tel = observe(p, st1)
+        tel = observe_(p, st1)
         code = jnp.where(done, END_NONE, end_code(tel, st.landed > 0.5, stops))
         return (st1, done | (code > END_NONE)), (tel, code)
 
     (s, _), (tel, codes) = jax.lax.scan(one, (s, jnp.asarray(ended, bool)), None, length=length)
+    if members is not None:                     # (records, members) -> (members, records)
+        tel, codes = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), (tel, codes))
     return s, tel, codes
 
 
@@ -286,14 +291,15 @@ def _batch_size(s: SimState) -> int:
 
 @functools.lru_cache(maxsize=16)
 def _jitted_batch_chunk(records_per_chunk: int, batched: frozenset) -> Callable:
-    chunk = _record_chunk(records_per_chunk)
-
     def run_members(p, s, u, frames, stops, ended):
         p = _with_batch_axis(p, batched, _batch_size(s))
-        pa, sa = batch_axes(p, s, batched)
-        with members_axis("members") as name:
-            return jax.vmap(chunk, in_axes=(pa, sa, None, None, None, 0), out_axes=(sa, 0, 0),
-                            axis_name=name)(p, s, u, frames, stops, ended)
+        members = batch_axes(p, s, batched)
+        # the loops over the whole batch, each frame's stages and each record's telemetry vmapped
+        # over its members (sim.step.advance, records_to_end): the same values as vmap over the
+        # single run's chunk, traced without the loops' batching rules
+        with members_axis():
+            return records_to_end(lambda p, st, go: advance(p, st, u, frames, go, members), telemetry, p, s,
+                                  records_per_chunk, stops, ended, members)
 
     # on disk by a key computed without tracing (lemsim.jitcache), as the single run's chunk: a warm
     # ``lemsim montecarlo`` neither traces nor lowers the vmapped loop
@@ -304,7 +310,9 @@ def _jitted_batch_chunk(records_per_chunk: int, batched: frozenset) -> Callable:
 @functools.lru_cache(maxsize=16)
 def batch_chunk_function(frames_per_record: int, records_per_chunk: int, batched: frozenset) -> Callable:
     """jit(params, state, inputs) -> (state, telemetry of (batch, records)): the single-run chunk
-    (``chunk_function``) vmapped over a batch (``batch_axes``). ``params`` has the batch axis on
+    (``chunk_function``) over a batch (``batch_axes``), its loops over the whole batch and each
+    frame's stages and record's telemetry vmapped over the members (the values of ``vmap`` over
+    the single chunk, bit for bit). ``params`` has the batch axis on
     the leaves ``batched`` names only; ``state`` on every leaf but the shared frame counter."""
     return _Chunk(_jitted_batch_chunk(records_per_chunk, batched), frames_per_record)
 

@@ -36,7 +36,7 @@ from lemsim import frames
 from lemsim.frames import lvlh_from_m
 from lemsim.displays import visual
 from lemsim.lgc import computer as lgc_computer
-from lemsim.members import any_member
+from lemsim.members import any_member, per_member
 from lemsim.pgns.imu import ImuDrive, imu_state_channels, imu_update
 from lemsim.numerics import matvec3
 from lemsim.pytree import pytree_dataclass, replace, tree_where
@@ -404,23 +404,31 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
     )
 
 
-def advance(p: SimParams, s: SimState, u: Inputs, frames, go=True) -> SimState:
+def advance(p: SimParams, s: SimState, u: Inputs, frames, go=True, members=None) -> SimState:
     """``frames`` base frames from ``s`` (an integer, traced or not): ``step`` that many times;
     none where ``go`` is false (an unbatched boolean: a run that has ended, ``sim.run``).
     With an ``[lgc]`` section the frames run in segments from one LGC sampling frame to the next:
     the sampling stage once (:func:`lgc_sampling`), then :func:`frame_rest` for each frame, the
     first with the stage's :class:`Sampled` — so 39 frames of 40 carry none of the sampling
-    branches or the copies XLA makes for their idle sides. The values are those of ``step``."""
+    branches or the copies XLA makes for their idle sides. The values are those of ``step``.
+    ``members``: a batch's (params axes, state axes) (``sim.run.batch_axes``): the loops run over
+    the batch, each frame's stages vmapped over its members (``lemsim.members.per_member``)."""
+    step_, sampling_, rest_ = step, lgc_sampling, frame_rest
+    if members is not None:
+        pa, sa = members
+        step_ = per_member(step, (pa, sa, None), sa)
+        sampling_ = per_member(lgc_sampling, (pa, sa), (sa, 0))
+        rest_ = per_member(frame_rest, (pa, sa, None, 0), sa)
     if p.lgc is None:
-        return jax.lax.fori_loop(0, jnp.where(go, frames, 0), lambda _, st: step(p, st, u), s)
+        return jax.lax.fori_loop(0, jnp.where(go, frames, 0), lambda _, st: step_(p, st, u), s)
     period = lgc_computer.lgc_period_frames(p.dt_s, s.frame.dtype)
     end = jnp.where(go, s.frame + frames, s.frame)
 
     def segment(st):
-        st, sampled = lgc_sampling(p, st)
+        st, sampled = sampling_(p, st)
         first = st.frame
         upto = jnp.minimum((first // period + 1) * period, end)     # the next sampling frame
-        return jax.lax.fori_loop(first, upto, lambda i, x: frame_rest(
+        return jax.lax.fori_loop(first, upto, lambda i, x: rest_(
             p, x, u, tree_where(i == first, sampled, not_sampled())), st)
 
     return jax.lax.while_loop(lambda st: st.frame < end, segment, s)
