@@ -251,7 +251,11 @@ ELEMENTWISE_VECTORS = frozenset({"imu.gyro.angle_random_walk_rad_per_rts",
                                  # pairs; shared, a DAP cycle reduces them once for the batch
                                  "lgc.dap.select_uv", "lgc.dap.select_xyz", "lgc.dap.couple_uv",
                                  "lgc.dap.couple_xyz", "lgc.dap.translation_select",
-                                 "lgc.dap.jet_failed", "lgc.dap.four_jet"})
+                                 "lgc.dap.jet_failed", "lgc.dap.four_jet",
+                                 # the terrain grid: looked up (gathers) and its max/min, never in a
+                                 # product; shared, a batch holds one copy, not one a member (a
+                                 # 208 x 2,605 profile grid is 4.3 MB)
+                                 "terrain.heights_m"})
 
 
 def _vector_leaf(x) -> bool:
