@@ -30,7 +30,7 @@ import numpy as np
 
 from lemsim import jitcache
 from lemsim.members import member_where, members_axis, per_member
-from lemsim.pytree import dotted, tree_where
+from lemsim.pytree import dotted
 from lemsim.sim.state import Inputs, SimParams, SimState
 from lemsim.sim.step import advance, step, telemetry
 from lemsim.sim.telemetry import channel_map
@@ -173,11 +173,11 @@ def _record_chunk(records_per_chunk: int) -> Callable:
     end codes): a chunk of ``records_per_chunk`` records of ``frames`` base frames each, ended by
     ``stops`` (:func:`records_to_end`). ``frames`` is an int32 array argument, not a static one, so
     runs at different record rates (and the tests, which use many) share one compiled chunk per
-    record count."""
+    record count. ``members``: a batch's axes (:func:`batch_axes`; see ``_jitted_batch_chunk``)."""
 
-    def chunk(p, s, u, frames, stops, ended):
-        return records_to_end(lambda p, st, go: advance(p, st, u, frames, go), telemetry, p, s, records_per_chunk,
-                              stops, ended)
+    def chunk(p, s, u, frames, stops, ended, members=None):
+        return records_to_end(lambda p, st, go: advance(p, st, u, frames, go, members), telemetry, p, s,
+                              records_per_chunk, stops, ended, members)
 
     return chunk
 
@@ -295,15 +295,15 @@ def _batch_size(s: SimState) -> int:
 
 @functools.lru_cache(maxsize=16)
 def _jitted_batch_chunk(records_per_chunk: int, batched: frozenset) -> Callable:
+    chunk = _record_chunk(records_per_chunk)
+
     def run_members(p, s, u, frames, stops, ended):
         p = _with_batch_axis(p, batched, _batch_size(s))
-        members = batch_axes(p, s, batched)
         # the loops over the whole batch, each frame's stages and each record's telemetry vmapped
         # over its members (sim.step.advance, records_to_end): the same values as vmap over the
         # single run's chunk, traced without the loops' batching rules
         with members_axis():
-            return records_to_end(lambda p, st, go: advance(p, st, u, frames, go, members), telemetry, p, s,
-                                  records_per_chunk, stops, ended, members)
+            return chunk(p, s, u, frames, stops, ended, batch_axes(p, s, batched))
 
     # on disk by a key computed without tracing (lemsim.jitcache), as the single run's chunk: a warm
     # ``lemsim montecarlo`` neither traces nor lowers the vmapped loop

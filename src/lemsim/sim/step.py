@@ -434,8 +434,6 @@ def advance(p: SimParams, s: SimState, u: Inputs, frames, go=True, members=None)
     return jax.lax.while_loop(lambda st: st.frame < end, segment, s)
 
 
-
-
 def telemetry(p: SimParams, s: SimState) -> dict:
     """Every core channel of ``sim.telemetry.CORE_CHANNELS`` at the end of the frame."""
     p = events.effective_params(p, s.switches)
