@@ -234,6 +234,36 @@ def test_dispersed_ascents_under_vmap_equal_runs_one_by_one():
     assert t_i + 100.0 > RPC and np.ptp(h[7]) < 0.01      # still on the pad, the program idle
 
 
+def test_a_monte_carlo_of_ascents_gives_each_run_its_own_cutoff_figures():
+    """The Monte Carlo's rows are the summaries of the runs' own records: the ascent's cut-off
+    figures read the position and velocity series at the cut-off record (``SUMMARY_CHANNELS``),
+    so a batch of dispersed ascents — some cut off before the end time, one still burning —
+    must give each run the row it gets flown alone. The dispersed paths and the batch of 8 are
+    those of the vmapped test above, so the batch chunk is the one compiled there."""
+    from lemsim.analysis import montecarlo as mc
+
+    scn = scenario.load("ascent")
+    data = scn.model_dump(mode="json", exclude_none=True)
+    data["dispersions"] = {"seed": 3, "params": {
+        "propulsion.aps_thrust_n": {"dist": "normal", "sigma": 60.0},
+        "mass.ascent_dry_kg": {"dist": "uniform", "half_width": 40.0},
+        "lgc.ascent.aps_thrust_n": {"dist": "normal", "sigma": 30.0},
+        "lgc.ascent.ignition_time_s": {"dist": "uniform", "low": 10.0, "high": 60.0}}}
+    built = scenario.build(scenario.parse(data))
+    rows = mc.run_indices(built, range(8), pad_to=8).rows
+    cut = [r for r in rows if "cutoff_altitude_m" in r]
+    assert 0 < len(cut) < 8, [r["params.lgc.ascent.ignition_time_s"] for r in rows]     # cut off and still burning
+    late = max(rows, key=lambda r: r["params.lgc.ascent.ignition_time_s"])
+    for r in (cut[0], cut[-1], late):
+        b = mc.run_overrides(built, r["index"])
+        s, reason, tel = run(b.params, b.state, b.config)
+        alone = mc.row_of(summarize("ascent", b.scenario.epoch_utc, reason, tel, b.params, s), r["index"],
+                          {k: [v] for k, v in mc.drawn_columns(built, r["index"]).items()}, 0, reason)
+        assert mc.rows_equal(alone, r), (r["index"], mc.row_differences(alone, r))
+    for r in cut:                                  # within the insertion targets' reach
+        assert abs(r["cutoff_altitude_m"] - TARGET_H_FT * FT) < 300.0, r
+
+
 def test_aps_tail_off_impulse_is_f_tau():
     """The APS response over frames: from full thrust after the off command the frame means sum
     to the closed-form tail-off impulse F τ (exponential decay), and the build-up from rest

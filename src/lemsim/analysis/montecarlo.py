@@ -33,15 +33,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lemsim.analysis.summary import end_reason, summarize
+from lemsim.analysis.summary import SUMMARY_CHANNELS, end_reason, summarize
 from lemsim.pytree import dotted
 from lemsim.sim import dispersions as disp
 from lemsim.sim.run import END_REASONS, batch_chunk_function, batch_initial_telemetry, chunk_function, stops_of
 from lemsim.sim.state import Inputs
 from lemsim.sim.step import telemetry
-
-#: channels kept whole for the summary (the rest: the last record only)
-SERIES = ("time_s", "true.altitude_m", "true.landed")
 
 #: summary fields left out of a row (the same for every run, or the wall clock)
 NOT_IN_ROW = ("scenario", "epoch_utc", "wall_time_s", "real_time_factor", "non_finite", "interrupted_by")
@@ -149,8 +146,7 @@ def run_indices(built, indices, telemetry_stride: int = 0,
     first = {k: (np.broadcast_to(v, (n,)) if v.ndim == 0 else v) for k, v in first.items()}
     record_dt = fpr * float(built.params.dt_s)
     end_record = int(round(cfg.duration_s / record_dt))
-    series = {i: {k: [first[k][i:i + 1]] for k in SERIES} for i in range(n)}
-    last = {i: {k: v[i] for k, v in first.items()} for i in range(n)}
+    series = {i: {k: [first[k][i:i + 1]] for k in SUMMARY_CHANNELS} for i in range(n)}
     kept_tel: dict = {i: [] for i in range(n)}
     if telemetry_stride:
         for i in range(n):
@@ -193,9 +189,8 @@ def run_indices(built, indices, telemetry_stride: int = 0,
                 elif done + m >= end_record:
                     why = "end time"
             if cut:
-                for k in SERIES:
+                for k in SUMMARY_CHANNELS:
                     series[i][k].append(tel[k][i, :cut])
-                last[i] = {k: v[i, cut - 1] for k, v in tel.items()}
                 if telemetry_stride:
                     r = np.arange(done + 1, done + 1 + cut)
                     sel = np.nonzero(r % telemetry_stride == 0)[0]
@@ -227,9 +222,7 @@ def run_indices(built, indices, telemetry_stride: int = 0,
             st = rest
         if id(st) not in s_members:
             s_members[id(st)] = _members(st, lambda name: name != "frame")
-        tel_i = {k: np.atleast_1d(v) for k, v in last[i].items()}
-        for k in SERIES:
-            tel_i[k] = np.concatenate(series[i][k])
+        tel_i = {k: np.concatenate(series[i][k]) for k in SUMMARY_CHANNELS}   # the run's own records
         summary = summarize(built.scenario.name, built.scenario.epoch_utc, why, tel_i,
                             p_member(i), s_members[id(st)](i))
         rows.append(row_of(summary, indices[i], columns, i, why))

@@ -48,10 +48,27 @@ def end_reason(run_reason: str, summary: dict) -> str:
     return run_reason
 
 
+_XYZ = "xyz"
+#: The telemetry channels :func:`summarize` reads, each as a whole series (the lowest altitude,
+#: the ascent's lift-off and cut-off records) or its last record; a Monte Carlo keeps these of
+#: every run (``analysis.montecarlo``), so its rows are the summaries of the runs' own records.
+SUMMARY_CHANNELS = ("time_s", "true.altitude_m", "true.landed", "true.inertial_speed_mps", "true.delta_v_mps",
+                    "true.mass_kg", "dps.propellant_kg", "aps.propellant_kg", "rcs.propellant_kg",
+                    *(f"true.position_{a}_m" for a in _XYZ), *(f"true.velocity_{a}_mps" for a in _XYZ),
+                    *(f"csm.position_{a}_m" for a in _XYZ), *(f"csm.velocity_{a}_mps" for a in _XYZ),
+                    "csm.docking_target_range_m")
+
+
+def _last(tel: dict) -> dict:
+    """The last record of each of the ``SUMMARY_CHANNELS`` (a KeyError names one ``tel`` lacks)."""
+    return {k: float(np.asarray(tel[k])[-1]) for k in SUMMARY_CHANNELS}
+
+
 def summarize(scenario_name: str, epoch_utc: str, reason: str, tel: dict, p: SimParams,
               s: SimState) -> dict:
-    """Figures a reader wants first, from the telemetry and the frozen touchdown record."""
-    last = {k: float(v[-1]) for k, v in tel.items()}
+    """Figures a reader wants first, from the telemetry (its ``SUMMARY_CHANNELS``; others are
+    not read) and the frozen touchdown record."""
+    last = _last(tel)
     mu = float(p.mu_m3ps2)
     r = np.array([last[f"true.position_{a}_m"] for a in "xyz"])
     v = np.array([last[f"true.velocity_{a}_mps"] for a in "xyz"])
@@ -326,7 +343,7 @@ _TOUCHDOWN_MISS = None
 def rendezvous_figures(s: SimState, tel: dict) -> dict:
     """Program 3 (lgc/rendezvous.py): the end range and range rate from the true LEM and CSM
     states, the burns (time, commanded |V_G| and sensed |ΔV|), their sum and the RCS left."""
-    last = {k: np.asarray(v)[-1] for k, v in tel.items()}
+    last = _last(tel)
     r = np.array([last[f"true.position_{a}_m"] for a in "xyz"])
     v = np.array([last[f"true.velocity_{a}_mps"] for a in "xyz"])
     cr = np.array([last[f"csm.position_{a}_m"] for a in "xyz"])
