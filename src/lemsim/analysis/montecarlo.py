@@ -8,7 +8,13 @@ reason, judged between chunks exactly as ``sim.run.run`` judges a single run: to
 out, end time, or non-finite (the member's records stop before the bad one; a member that went
 non-finite cannot touch the others: under ``vmap`` no value crosses members). The chunk
 boundaries, and so every member's final state, are those of the single run, so a member's row
-is bit for bit what ``lemsim rerun`` (a single run with the same draws) gives.
+is bit for bit what ``lemsim rerun`` (a single run with the same draws) gives. Without per-run
+telemetry a batch records only the channels the rows read (``analysis.summary.SUMMARY_CHANNELS``:
+the LEM's and the CSM's position and velocity, mass, propellants, altitude, ...) and the LEM's
+attitude and body rate (``RECORDED_CHANNELS``), so it sees a non-finite value when it reaches one
+of them: one confined to another channel (an LGC display
+value, a sheet-J drive) ends ``lemsim rerun``'s run, which records every channel, and not the
+row — ``lemsim rerun`` then prints the fields where the two differ.
 
 Run ``i``'s draws are ``fold_in(key(seed), i)`` (``sim.dispersions``): the batch size, the worker
 and the order of completion do not change them. ``run_indices`` is one task; ``montecarlo``
@@ -39,6 +45,12 @@ from lemsim.sim import dispersions as disp
 from lemsim.sim.run import END_REASONS, batch_chunk_function, batch_initial_telemetry, chunk_function, stops_of
 from lemsim.sim.state import Inputs
 from lemsim.sim.step import telemetry
+
+#: what a batch without per-run telemetry records: the summary's channels and the rest of the
+#: rigid body's state (attitude, body rate), so that a non-finite rigid-body state ends a run at
+#: once (as the sensitivity's end check does, ``analysis.sensitivity.end_check_chunk``)
+RECORDED_CHANNELS = (*SUMMARY_CHANNELS, *(f"true.attitude_q_{a}" for a in "wxyz"),
+                     *(f"true.body_rate_{a}_degps" for a in "xyz"))
 
 #: summary fields left out of a row (the same for every run, or the wall clock)
 NOT_IN_ROW = ("scenario", "epoch_utc", "wall_time_s", "real_time_factor", "non_finite", "interrupted_by")
@@ -127,7 +139,9 @@ def row_of(summary: dict, index: int, columns: dict, i: int, run_reason: str) ->
 def run_indices(built, indices, telemetry_stride: int = 0,
                 progress: Callable[[list[str]], None] | None = None, pad_to: int | None = None) -> BatchResult:
     """Fly runs ``indices`` of ``built``'s Monte Carlo as one vmapped batch until every member
-    has ended. ``telemetry_stride`` k > 0 keeps every k-th record of each run (0: none);
+    has ended. ``telemetry_stride`` k > 0 keeps every k-th record of each run (0: none, and the
+    chunk records only ``RECORDED_CHANNELS``: a run ends "non-finite" at the first record where
+    one of them is — the t = 0 record is checked whole, as a single run's);
     ``progress(reasons)`` is called with the end reasons of the members that ended in a chunk.
     ``pad_to``: fly a batch of that size (repeating the last index; the copies are dropped), so
     a last, shorter batch does not compile again."""
@@ -140,7 +154,9 @@ def run_indices(built, indices, telemetry_stride: int = 0,
     columns = plan.columns(values)
     cfg = built.config
     fpr, rpc = cfg.frames_per_record, cfg.records_per_chunk
-    fn = batch_chunk(fpr, rpc, dispersed)
+    # without per-run telemetry the chunk records only what the rows read: the channels' work
+    # (a quarter of a 1-s-record batch's, the sheet-J drives most of it) and compile are saved
+    fn = batch_chunk(fpr, rpc, dispersed, None if telemetry_stride else RECORDED_CHANNELS)
     u = Inputs.none()
     first = {k: np.asarray(v) for k, v in batch_initial_telemetry(dispersed)(p, s).items()}
     first = {k: (np.broadcast_to(v, (n,)) if v.ndim == 0 else v) for k, v in first.items()}

@@ -413,8 +413,6 @@ def _figures_fn(p_def, p_mask, s_def, s_mask, p_diff, s_diff, has_lgc: bool):
     return jax.jit(jax.vmap(one, in_axes=(None, None, None, None, None, 0, 0, 0), out_axes=(None, 0)))
 
 
-#: the channels the end conditions read (``sim.run.run``), computed as ``sim.step.telemetry`` does
-END_CHANNELS = ("time_s", "frame", "true.landed", "dps.propellant_kg", "dps.throttle_command")
 
 
 def end_check_chunk(frames_per_record: int, records_per_chunk: int):

@@ -167,16 +167,36 @@ def records_to_end(advance_record: Callable, observe: Callable, p, s, length: in
     return s, tel, codes
 
 
+#: The channels :func:`end_code` reads: a chunk that records only some channels records these too.
+END_CHANNELS = ("true.landed", "dps.propellant_kg", "dps.throttle_command")
+
+
+def recorded_channels(channels: tuple | None) -> Callable:
+    """``observe(p, state) -> telemetry``: every channel (``channels`` None), or only ``channels``
+    and ``END_CHANNELS`` — XLA then drops the work of the others from the compiled chunk."""
+    if channels is None:
+        return telemetry
+    keep = tuple(dict.fromkeys((*channels, *END_CHANNELS)))
+
+    def observe(p, s):
+        tel = telemetry(p, s)
+        return {k: tel[k] for k in keep}
+
+    return observe
+
+
 @functools.lru_cache(maxsize=16)
-def _record_chunk(records_per_chunk: int) -> Callable:
+def _record_chunk(records_per_chunk: int, channels: tuple | None = None) -> Callable:
     """jit(params, state, inputs, frames, stops, ended) -> (state, telemetry of (records,) arrays,
     end codes): a chunk of ``records_per_chunk`` records of ``frames`` base frames each, ended by
-    ``stops`` (:func:`records_to_end`). ``frames`` is an int32 array argument, not a static one, so
-    runs at different record rates (and the tests, which use many) share one compiled chunk per
-    record count. ``members``: a batch's axes (:func:`batch_axes`; see ``_jitted_batch_chunk``)."""
+    ``stops`` (:func:`records_to_end`), recording ``channels`` (:func:`recorded_channels`). ``frames``
+    is an int32 array argument, not a static one, so runs at different record rates (and the
+    tests, which use many) share one compiled chunk per record count. ``members``: a batch's axes
+    (:func:`batch_axes`; see ``_jitted_batch_chunk``)."""
+    observe = recorded_channels(channels)
 
     def chunk(p, s, u, frames, stops, ended, members=None):
-        return records_to_end(lambda p, st, go: advance(p, st, u, frames, go, members), telemetry, p, s,
+        return records_to_end(lambda p, st, go: advance(p, st, u, frames, go, members), observe, p, s,
                               records_per_chunk, stops, ended, members)
 
     return chunk
@@ -294,8 +314,8 @@ def _batch_size(s: SimState) -> int:
 
 
 @functools.lru_cache(maxsize=16)
-def _jitted_batch_chunk(records_per_chunk: int, batched: frozenset) -> Callable:
-    chunk = _record_chunk(records_per_chunk)
+def _jitted_batch_chunk(records_per_chunk: int, batched: frozenset, channels: tuple | None = None) -> Callable:
+    chunk = _record_chunk(records_per_chunk, channels)
 
     def run_members(p, s, u, frames, stops, ended):
         p = _with_batch_axis(p, batched, _batch_size(s))
@@ -308,17 +328,19 @@ def _jitted_batch_chunk(records_per_chunk: int, batched: frozenset) -> Callable:
     # on disk by a key computed without tracing (lemsim.jitcache), as the single run's chunk: a warm
     # ``lemsim montecarlo`` neither traces nor lowers the vmapped loop
     return jitcache.jit(run_members, name="lemsim.sim.run.batch_chunk",
-                        static=(records_per_chunk, tuple(sorted(batched))))
+                        static=(records_per_chunk, tuple(sorted(batched)), channels))
 
 
 @functools.lru_cache(maxsize=16)
-def batch_chunk_function(frames_per_record: int, records_per_chunk: int, batched: frozenset) -> Callable:
+def batch_chunk_function(frames_per_record: int, records_per_chunk: int, batched: frozenset,
+                         channels: tuple | None = None) -> Callable:
     """jit(params, state, inputs) -> (state, telemetry of (batch, records)): the single-run chunk
     (``chunk_function``) over a batch (``batch_axes``), its loops over the whole batch and each
     frame's stages and record's telemetry vmapped over the members (the values of ``vmap`` over
     the single chunk, bit for bit). ``params`` has the batch axis on
-    the leaves ``batched`` names only; ``state`` on every leaf but the shared frame counter."""
-    return _Chunk(_jitted_batch_chunk(records_per_chunk, batched), frames_per_record)
+    the leaves ``batched`` names only; ``state`` on every leaf but the shared frame counter.
+    ``channels``: record only these (and ``END_CHANNELS``; :func:`recorded_channels`), None: all."""
+    return _Chunk(_jitted_batch_chunk(records_per_chunk, batched, channels), frames_per_record)
 
 
 @functools.lru_cache(maxsize=16)
