@@ -12,9 +12,9 @@ is bit for bit what ``lemsim rerun`` (a single run with the same draws) gives. W
 telemetry a batch records only the channels the rows read (``analysis.summary.SUMMARY_CHANNELS``:
 the LEM's and the CSM's position and velocity, mass, propellants, altitude, ...) and the LEM's
 attitude and body rate (``RECORDED_CHANNELS``), so it sees a non-finite value when it reaches one
-of them: one confined to another channel (an LGC display
-value, a sheet-J drive) ends ``lemsim rerun``'s run, which records every channel, and not the
-row — ``lemsim rerun`` then prints the fields where the two differ.
+of them: one confined to another channel (an LGC display value, a sheet-J drive) ends
+``lemsim rerun``'s run, which records every channel, and not the row — ``lemsim rerun`` then
+prints the fields where the two differ.
 
 Run ``i``'s draws are ``fold_in(key(seed), i)`` (``sim.dispersions``): the batch size, the worker
 and the order of completion do not change them. ``run_indices`` is one task; ``montecarlo``
@@ -154,8 +154,8 @@ def run_indices(built, indices, telemetry_stride: int = 0,
     columns = plan.columns(values)
     cfg = built.config
     fpr, rpc = cfg.frames_per_record, cfg.records_per_chunk
-    # without per-run telemetry the chunk records only what the rows read: the channels' work
-    # (a quarter of a 1-s-record batch's, the sheet-J drives most of it) and compile are saved
+    # without per-run telemetry the chunk records only what the rows read: XLA drops the other
+    # channels' work (≈ 5 s of a cold batch's compile, the sheet-J drives most of it)
     fn = batch_chunk(fpr, rpc, dispersed, None if telemetry_stride else RECORDED_CHANNELS)
     u = Inputs.none()
     first = {k: np.asarray(v) for k, v in batch_initial_telemetry(dispersed)(p, s).items()}

@@ -413,8 +413,6 @@ def _figures_fn(p_def, p_mask, s_def, s_mask, p_diff, s_diff, has_lgc: bool):
     return jax.jit(jax.vmap(one, in_axes=(None, None, None, None, None, 0, 0, 0), out_axes=(None, 0)))
 
 
-
-
 def end_check_chunk(frames_per_record: int, records_per_chunk: int):
     """``sim.run.chunk_function``'s scan (``sim.run.records_to_end``: no records flown after the
     end) with only the channels the end conditions need (the full telemetry's visual and IMU
