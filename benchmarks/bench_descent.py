@@ -10,6 +10,9 @@ import os
 import sys
 import time
 
+sys.path.insert(0, os.path.dirname(__file__))
+import machine_speed  # noqa: E402
+
 
 def dispersed_batch(p, s0, n: int):
     """The benchmark's batch of ``n`` landings: ``(params, state, batched leaves)`` with the initial
@@ -52,6 +55,7 @@ def main() -> None:
     cfg = RunConfig(frames_per_record=fpr, records_per_chunk=rpc, duration_s=1000.0)
     print(f"lemsim descent benchmark — jax {jax.__version__}, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.1f}")
+    print(machine_speed.describe())
     if not args.no_single:
         fn = chunk_function(fpr, rpc)
         t = time.perf_counter()

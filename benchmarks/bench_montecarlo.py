@@ -27,6 +27,9 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, os.path.dirname(__file__))
+import machine_speed  # noqa: E402
+
 #: candidate variables of the sensitivity benchmark (vector leaves give one per element); the
 #: first K that the scenario has are taken
 SENSITIVITY_CANDIDATES = [
@@ -173,6 +176,7 @@ def main() -> None:
     print(f"lemsim Monte Carlo benchmark — jax {jax.__version__}, backend {jax.default_backend()}, "
           f"{os.cpu_count()} cores, load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f}, scenario {built.scenario.name}, "
           f"compilation cache {'off' if args.no_cache else 'on'}")
+    print(machine_speed.describe())
     one = single(built) if not args.no_single else None
     for n in args.batches:
         batch(built, n, args.repeat)
