@@ -65,6 +65,26 @@ def test_every_builtin_summary_is_strict_json(builtin_runs):
     assert "pdi_time_s" not in _strict((builtin_runs["doi-lgc"].out_dir / "summary.json").read_text())
 
 
+def test_every_builtin_descent_lands_within_the_gear_limits_near_its_site(builtin_runs):
+    """The built-in powered descents flown to their end — the seed's law over the sphere and over
+    the synthetic relief, and the flown law — touch down within the gear's design limits (NASA
+    TN D-6850) and 200 m of the targeted site. `descent-profile` crashed 4 km short at +566 s with
+    the seed's legible 15,000-ft mixing start (its scenario file says why); its landing radar must
+    read the relief: the terrain under the LEM varies by more than 40 m along the track."""
+    from lemsim.analysis.summary import GEAR_LIMITS
+
+    for name in ("descent", "descent-flown", "descent-profile"):
+        s = builtin_runs[name].summary
+        assert s["end_reason"] == "touchdown", (name, s["end_reason"])
+        for k, lim in GEAR_LIMITS.items():
+            assert abs(s[k]) <= lim, (name, k, s[k])
+        assert s["miss_m"] <= 200.0, (name, s["miss_m"])
+    tel = read(builtin_runs["descent-profile"].out_dir / "telemetry.parquet")
+    r = np.stack([tel[f"true.position_{a}_m"] for a in "xyz"], -1)
+    relief = np.linalg.norm(r, axis=-1) - tel["true.altitude_m"]       # terrain radius under the LEM (+ CG)
+    assert np.ptp(relief[tel["true.landed"] < 0.5]) > 40.0
+
+
 def test_summary_fields_mean_something_for_the_run(builtin_runs):
     d = builtin_runs["descent"].summary
     assert d["end_reason"] == "touchdown" and "miss_m" in d and isinstance(d["lgc_final_phase"], int)

@@ -119,29 +119,6 @@ def test_shipped_profile_scenario_builds_with_the_site_on_the_sphere():
     assert np.ptp(np.asarray(terr.heights_m)) == pytest.approx(np.ptp(h), rel=0.05)
 
 
-def test_shipped_profile_scenario_lands_over_its_relief():
-    """`descent-profile` flown closed loop: the landing radar reads the relief (its altitude
-    differs from the LEM's height over the sphere by tens of metres), and the LEM still touches
-    down within the gear's design limits (NASA TN D-6850) and 200 m of the targeted site. With the
-    seed's legible 15,000-ft mixing start the same scenario crashed 4 km short (the scenario
-    file says why)."""
-    from lemsim.analysis.summary import GEAR_LIMITS, summarize
-    from lemsim.sim.run import run
-
-    built = scenario.build(scenario.load("descent-profile"))
-    s, reason, tel = run(built.params, built.state, built.config)
-    out = summarize("descent-profile", built.scenario.epoch_utc, reason, tel, built.params, s)
-    assert reason == "touchdown", reason
-    for k, lim in GEAR_LIMITS.items():
-        assert abs(out[k]) <= lim, (k, out[k])
-    assert out["miss_m"] <= 200.0, out["miss_m"]
-    # the relief under the LEM: the terrain altitude against the height over the sphere
-    r = np.stack([tel[f"true.position_{a}_m"] for a in "xyz"], -1)
-    over_sphere = np.linalg.norm(r, axis=-1) - float(built.params.terrain.reference_radius_m)
-    relief = over_sphere - tel["true.altitude_m"]           # the terrain height under the LEM (+ CG offset)
-    assert np.ptp(relief[tel["time_s"] < out["touchdown_time_s"]]) > 40.0
-
-
 def test_crater_field_is_reproducible_from_its_seed():
     a, ca = T.crater_field_terrain(11, 0.01, 0.4, half_size_m=2_000.0, spacing_m=20.0)
     b, cb = T.crater_field_terrain(11, 0.01, 0.4, half_size_m=2_000.0, spacing_m=20.0)
