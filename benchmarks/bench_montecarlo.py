@@ -84,7 +84,7 @@ def batch(built, n: int, repeat: int, label: str = "") -> float:
         rows = mc.run_indices(built, range((k + 1) * n, (k + 2) * n)).rows
         walls.append(time.perf_counter() - t)
     w = min(walls) if walls else t_first
-    stats = mc.statistics(rows)
+    stats = mc.statistics(rows, mc.success_goal(built.config.stop_on_touchdown))
     cores = os.cpu_count() or 1
     tc = f"{t_first - w:.1f} s" if walls else "(needs --repeat ≥ 1)"
     print(f"batch {n:6,d}{label} on {jax.default_backend()}: first batch {t_first:.1f} s, of which compile or cache "

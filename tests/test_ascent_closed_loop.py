@@ -262,6 +262,10 @@ def test_a_monte_carlo_of_ascents_gives_each_run_its_own_cutoff_figures():
         assert mc.rows_equal(alone, r), (r["index"], mc.row_differences(alone, r))
     for r in cut:                                  # within the insertion targets' reach
         assert abs(r["cutoff_altitude_m"] - TARGET_H_FT * FT) < 300.0, r
+    # an ascent is not a landing: its runs succeed by flying to the end time (none crashed,
+    # ran dry or went non-finite), and the statistics say so
+    st = mc.statistics(rows, mc.success_goal(built.config.stop_on_touchdown))
+    assert st["success"] == "end time" and st["successes"] == 8 and st["failed_runs"] == [], st
 
 
 def test_aps_tail_off_impulse_is_f_tau():

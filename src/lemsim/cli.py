@@ -353,15 +353,17 @@ def montecarlo(scenario: str = typer.Argument(..., help="Built-in scenario name 
         scn = scenario_mod.load(scenario)
     except scenario_mod.ScenarioError as exc:
         _refuse(str(exc))
-    counts = {"landed": 0, "failed": 0}
+    goal = mc.success_goal(scn.run.stop_on_touchdown)
+    counts = {"done": 0, "failed": 0}
     bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                   TextColumn("landed {task.fields[landed]:,}  failed {task.fields[failed]:,}"),
+                   TextColumn(("landed" if goal == "touchdown" else "to the end")
+                              + " {task.fields[done]:,}  failed {task.fields[failed]:,}"),
                    TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=console)
-    task = bar.add_task(scn.name, total=runs, landed=0, failed=0)
+    task = bar.add_task(scn.name, total=runs, done=0, failed=0)
 
     def progress(reasons: list[str]) -> None:
         for r in reasons:
-            counts["landed" if r == "touchdown" else "failed"] += 1
+            counts["done" if r == goal else "failed"] += 1
         bar.update(task, advance=len(reasons), **counts)
 
     client, cluster = _mc_client(workers, scheduler)
@@ -377,9 +379,9 @@ def montecarlo(scenario: str = typer.Argument(..., help="Built-in scenario name 
             client.close()
         if cluster is not None:
             cluster.close()
-    stats = mc.statistics(rows)
+    stats = mc.statistics(rows, goal)
     lo, hi = stats["success_rate_ci95"]
-    console.print(f"{stats['successes']:,} of {runs:,} landed within the gear's limits "
+    console.print(f"{stats['successes']:,} of {runs:,} {stats['success_means']} "
                   f"(success rate {stats['success_rate']:.3f}, 95 % CI [{lo:.3f}, {hi:.3f}]); end reasons: "
                   + ", ".join(f"{k} {v:,}" for k, v in stats["end_reasons"].items()))
     if stats["failed_runs"]:

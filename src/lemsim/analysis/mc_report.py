@@ -107,11 +107,11 @@ def histograms(rows, out: Path) -> Path | None:
     return path
 
 
-def convergence(rows, out: Path) -> Path:
-    """Running success rate with its Wilson interval, running mean and σ of the miss (or of the
-    touchdown vertical speed) against the number of runs."""
+def convergence(rows, out: Path, goal: str = "touchdown") -> Path:
+    """Running success rate (end reason ``goal``) with its Wilson interval, running mean and σ of
+    the miss (or of the touchdown vertical speed) against the number of runs."""
     n = len(rows)
-    ok = np.array([r["end_reason"] == "touchdown" for r in rows], float)
+    ok = np.array([r["end_reason"] == goal for r in rows], float)
     k = np.arange(1, n + 1)
     rate = np.cumsum(ok) / k
     ci = np.array([wilson_interval(int(c), int(m)) for c, m in zip(np.cumsum(ok), k)])
@@ -193,20 +193,20 @@ def lincov_table(rows, lc) -> str:
 
 
 def report(rows, meta: dict, built, staging: Path, target: Path, lc=None) -> Path:
-    figs = [f for f in (footprint(rows, built, staging, lc)[0], histograms(rows, staging), convergence(rows, staging))
+    figs = [f for f in (footprint(rows, built, staging, lc)[0], histograms(rows, staging),
+                        convergence(rows, staging, meta["success"]))
             if f is not None]
     lo, hi = meta["success_rate_ci95"]
     rerun = lambda i: f"lemsim rerun {target} {i}"  # noqa: E731
     parts = [f"<h1>lemsim Monte Carlo: {html.escape(meta['scenario'])}</h1>",
              f"<p>{html.escape(built.scenario.description)}</p>",
-             f"<p><b>{meta['successes']} of {meta['runs']}</b> runs landed within the gear's limits "
-             f"(vertical ≤ 10 ft/s, horizontal ≤ 4 ft/s, tilt ≤ 12°; NASA TN D-6850): success rate "
-             f"{meta['success_rate']:.3f}, 95 % Wilson interval [{lo:.3f}, {hi:.3f}].</p>",
+             f"<p><b>{meta['successes']} of {meta['runs']}</b> runs {html.escape(meta['success_means'])}: "
+             f"success rate {meta['success_rate']:.3f}, 95 % Wilson interval [{lo:.3f}, {hi:.3f}].</p>",
              "<h2>End reasons</h2><table>" + "".join(
                  f"<tr><th>{html.escape(k)}</th><td>{v}</td></tr>" for k, v in meta["end_reasons"].items())
              + "</table>",
              "<p>Dispersed: " + html.escape(", ".join(meta["dispersions"]) or "(noise key only)") + "</p>"]
-    failed = [r for r in rows if r["end_reason"] != "touchdown"]
+    failed = [r for r in rows if r["end_reason"] != meta["success"]]
     if failed:
         parts.append("<h2>Failed runs</h2><table><tr><th>index</th><th>end reason</th><th>end time (s)</th>"
                      "<th>rerun</th></tr>" + "".join(

@@ -486,7 +486,7 @@ def montecarlo(scenario, runs: int, out_dir: str | Path = "runs", batch: int | N
     rows = run_all(text, runs, batch, telemetry_stride, client=client, progress=progress, on_batch=on_batch)
     wall = time.perf_counter() - t0
     write_runs(rows, staging / "runs.parquet")
-    meta = statistics(rows)
+    meta = statistics(rows, success_goal(built.config.stop_on_touchdown))
     lc = None
     if lincov:
         from lemsim.sim.run import NonFiniteError
@@ -525,14 +525,29 @@ def _plain(v):
     return jsonable(v)
 
 
-def statistics(rows: list[dict]) -> dict:
-    """Success rate (touchdown within the gear's limits) with its Wilson 95 % interval, the
+#: A run's success, by the end its scenario is flown to (``success_goal``): the end reason that
+#: counts as one, and what it means
+SUCCESS = {"touchdown": "landed within the gear's limits (vertical ≤ 10 ft/s, horizontal ≤ 4 ft/s, "
+                        "tilt ≤ 12°; NASA TN D-6850)",
+           "end time": "reached the end time (no crash, DPS propellant out, non-finite value or interruption)"}
+
+
+def success_goal(stop_on_touchdown) -> str:
+    """The end reason that is a success (a ``SUCCESS`` key): a scenario that stops at touchdown is
+    a landing, and succeeds by a touchdown within the gear's limits; any other (an ascent, a
+    rendezvous, a whole mission) by flying to its end time."""
+    return "touchdown" if bool(stop_on_touchdown) else "end time"
+
+
+def statistics(rows: list[dict], goal: str = "touchdown") -> dict:
+    """Success rate (the end reason ``goal``, ``success_goal``) with its Wilson 95 % interval, the
     count of each end reason and the failed runs' indices."""
     n = len(rows)
-    ok = sum(r["end_reason"] == "touchdown" for r in rows)
+    ok = sum(r["end_reason"] == goal for r in rows)
     lo, hi = wilson_interval(ok, n)
     reasons: dict[str, int] = {}
     for r in rows:
         reasons[r["end_reason"]] = reasons.get(r["end_reason"], 0) + 1
-    return {"successes": ok, "success_rate": ok / n if n else None, "success_rate_ci95": [lo, hi],
-            "end_reasons": reasons, "failed_runs": [r["index"] for r in rows if r["end_reason"] != "touchdown"]}
+    return {"success": goal, "success_means": SUCCESS[goal], "successes": ok,
+            "success_rate": ok / n if n else None, "success_rate_ci95": [lo, hi],
+            "end_reasons": reasons, "failed_runs": [r["index"] for r in rows if r["end_reason"] != goal]}
