@@ -39,12 +39,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lemsim.analysis.summary import SUMMARY_CHANNELS, end_reason, summarize
+from lemsim.analysis.summary import GEAR_LIMITS, SUMMARY_CHANNELS, end_reason, summarize
 from lemsim.pytree import dotted
 from lemsim.sim import dispersions as disp
 from lemsim.sim.run import END_REASONS, batch_chunk_function, batch_initial_telemetry, chunk_function, stops_of
 from lemsim.sim.state import Inputs
 from lemsim.sim.step import telemetry
+from lemsim.units import FT
 
 #: what a batch without per-run telemetry records: the summary's channels and the rest of the
 #: rigid body's state (attitude, body rate), so that a non-finite rigid-body state ends a run at
@@ -527,8 +528,10 @@ def _plain(v):
 
 #: A run's success, by the end its scenario is flown to (``success_goal``): the end reason that
 #: counts as one, and what it means
-SUCCESS = {"touchdown": "landed within the gear's limits (vertical ≤ 10 ft/s, horizontal ≤ 4 ft/s, "
-                        "tilt ≤ 12°; NASA TN D-6850)",
+SUCCESS = {"touchdown": "landed within the gear's limits (vertical ≤ {:.0f} ft/s, horizontal ≤ {:.0f} ft/s, "
+                        "tilt ≤ {:.0f}°; NASA TN D-6850)".format(GEAR_LIMITS["touchdown_vertical_speed_mps"] / FT,
+                                                                 GEAR_LIMITS["touchdown_horizontal_speed_mps"] / FT,
+                                                                 GEAR_LIMITS["touchdown_tilt_deg"]),
            "end time": "reached the end time (no crash, DPS propellant out, non-finite value or interruption)"}
 
 
@@ -539,7 +542,7 @@ def success_goal(stop_on_touchdown) -> str:
     return "touchdown" if bool(stop_on_touchdown) else "end time"
 
 
-def statistics(rows: list[dict], goal: str = "touchdown") -> dict:
+def statistics(rows: list[dict], goal: str) -> dict:
     """Success rate (the end reason ``goal``, ``success_goal``) with its Wilson 95 % interval, the
     count of each end reason and the failed runs' indices."""
     n = len(rows)

@@ -48,14 +48,13 @@ def end_reason(run_reason: str, summary: dict) -> str:
     return run_reason
 
 
-_XYZ = "xyz"
 #: The telemetry channels :func:`summarize` reads, each as a whole series (the lowest altitude,
 #: the ascent's lift-off and cut-off records) or its last record; a Monte Carlo keeps these of
 #: every run (``analysis.montecarlo``), so its rows are the summaries of the runs' own records.
 SUMMARY_CHANNELS = ("time_s", "true.altitude_m", "true.landed", "true.inertial_speed_mps", "true.delta_v_mps",
                     "true.mass_kg", "dps.propellant_kg", "aps.propellant_kg", "rcs.propellant_kg",
-                    *(f"true.position_{a}_m" for a in _XYZ), *(f"true.velocity_{a}_mps" for a in _XYZ),
-                    *(f"csm.position_{a}_m" for a in _XYZ), *(f"csm.velocity_{a}_mps" for a in _XYZ),
+                    *(f"true.position_{a}_m" for a in "xyz"), *(f"true.velocity_{a}_mps" for a in "xyz"),
+                    *(f"csm.position_{a}_m" for a in "xyz"), *(f"csm.velocity_{a}_mps" for a in "xyz"),
                     "csm.docking_target_range_m")
 
 

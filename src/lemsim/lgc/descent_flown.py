@@ -301,8 +301,6 @@ def throttle_command(thrust_required_n, at_ftp, pad: FlownPadLoad, p: dg.Throttl
 
 # --- initialisation and the 2-s cycle --------------------------------------------------------------
 
-
-
 def _phase_target(pad: FlownPadLoad, phase) -> TargetSet:
     return tree_where(phase >= dg.PHASE_VISIBILITY, pad.approach, pad.braking)
 

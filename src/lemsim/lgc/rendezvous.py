@@ -215,8 +215,6 @@ def rendezvous_initial() -> RendezvousState:
         rr_cmd_rad=jnp.zeros(2))
 
 
-
-
 # --- MC-14, MC-15 -----------------------------------------------------------------------------
 
 def cross_product_steering(thrust_axis_m, vg_mps, gain_per_s, max_rate_radps):
