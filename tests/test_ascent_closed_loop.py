@@ -238,8 +238,8 @@ def test_a_monte_carlo_of_ascents_gives_each_run_its_own_cutoff_figures():
     """The Monte Carlo's rows are the summaries of the runs' own records: the ascent's cut-off
     figures read the position and velocity series at the cut-off record (``SUMMARY_CHANNELS``),
     so a batch of dispersed ascents — some cut off before the end time, one still burning —
-    must give each run the row it gets flown alone. The dispersed paths and the batch of 8 are
-    those of the vmapped test above, so the batch chunk is the one compiled there."""
+    must give each run the row it gets flown alone (the batch records only the rows' channels,
+    ``montecarlo.RECORDED_CHANNELS``; the runs alone record every channel)."""
     from lemsim.analysis import montecarlo as mc
 
     scn = scenario.load("ascent")
