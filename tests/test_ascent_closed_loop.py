@@ -285,3 +285,53 @@ def test_aps_tail_off_impulse_is_f_tau():
     for _ in range(10):
         level, _ = aps_thrust_response(pp, level, 1.0, dt)
     assert abs(float(level) - (1.0 - math.exp(-0.5 / tau))) < 1e-12
+
+
+#: (variable, step) of the ascent sensitivity test, and the loop's own scatter of each checked
+#: figure: the largest change of four runs with every variable moved by 1e-6 of its step
+#: (`lemsim sensitivity ascent --check`, measured: 0.025 s, 0.13 kg, 0.016 m/s), doubled
+ASCENT_STEPS = [("propulsion.aps_exhaust_velocity_mps", 10.0), ("mass.ascent_dry_kg", 20.0),
+                ("propulsion.aps_thrust_n", 100.0)]
+ASCENT_SCATTER = {"cutoff_time_s": 0.05, "aps_propellant_left_kg": 0.25, "burn_delta_v_mps": 0.03}
+
+
+def test_ascent_sensitivity_of_the_cutoff_against_runs_at_plus_minus_a_step(ascent):
+    """`lemsim sensitivity ascent`: the whole-run Jacobian of the ascent's cut-off figures
+    (forward mode through the closed loop; the LGC's cut-off signal is scheduled at a continuous
+    time, N-47/N-51) against central differences of single runs' summaries, for the APS exhaust
+    velocity, the ascent stage's dry mass and the APS thrust; the nominal figures are the
+    summary's. The cut-off altitude's derivative follows the cut-off record (two-body ḣ × δt_cut):
+    less that, it is the runs' slope at a fixed record."""
+    import dataclasses
+
+    from lemsim.analysis import sensitivity as sens
+    from lemsim.analysis.derivative_check import moved
+
+    b0, s0, reason0, tel0 = ascent
+    built = dataclasses.replace(b0, config=RunConfig(frames_per_record=FPR, records_per_chunk=RPC, duration_s=450.0,
+                                                     stop_on_touchdown=False))
+    res = sens.sensitivity(built, ",".join(n for n, _ in ASCENT_STEPS))
+    base = summarize("ascent", b0.scenario.epoch_utc, reason0, tel0, b0.params, s0)
+    for f in ("cutoff_time_s", "cutoff_altitude_m", "cutoff_horizontal_speed_mps", "cutoff_radial_speed_mps",
+              "insertion_apoapsis_altitude_m", "insertion_periapsis_altitude_m", "burn_delta_v_mps",
+              "aps_propellant_left_kg"):
+        assert res.values[res.figures.index(f)] == pytest.approx(base[f], rel=1e-9, abs=1e-9), f
+    assert not np.isfinite(res.values[res.figures.index("touchdown_time_s")])     # an ascent has no touchdown
+    wrt = sens.parse_wrt(",".join(n for n, _ in ASCENT_STEPS), built.params, built.state)
+    for j, (w, (_, h)) in enumerate(zip(wrt, ASCENT_STEPS)):
+        side = []
+        for sign in (-1.0, 1.0):
+            p, s = moved(built, w, sign * h)
+            fs, rs, ts = run(p, s, built.config)
+            side.append(summarize("ascent", "", rs, ts, p, fs))
+        for f, tol in ASCENT_SCATTER.items():
+            half = 0.5 * (side[1][f] - side[0][f])
+            d = res.jacobian[res.figures.index(f), j] * h
+            assert abs(d - half) <= 0.05 * abs(half) + tol, (w.name, f, d, half)
+        assert abs(res.jacobian[res.figures.index("cutoff_time_s"), j] * h) > 0.25       # the cut-off moved
+        if j == 0:                # the cut-off stays within its record over ±10 m/s (measured)
+            vr = base["cutoff_radial_speed_mps"]
+            d_alt = (res.jacobian[res.figures.index("cutoff_altitude_m"), j]
+                     - vr * res.jacobian[res.figures.index("cutoff_time_s"), j]) * h
+            half = 0.5 * (side[1]["cutoff_altitude_m"] - side[0]["cutoff_altitude_m"])
+            assert abs(d_alt - half) <= 0.05 * abs(half) + 0.5, (d_alt, half)

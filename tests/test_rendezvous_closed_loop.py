@@ -68,6 +68,31 @@ def test_rendezvous_ends_station_keeping_with_rcs_left(flown):
     assert miss > 3_000.0, miss
 
 
+def test_the_sensitivity_reads_the_rendezvous_end_figures_where_the_summary_does(flown):
+    """``lemsim sensitivity rendezvous``'s figures (``analysis.sensitivity.figures``, in jnp, from
+    the records it keeps) at the flown run: the final range, range rate and relative speed are
+    NumPy's from the true LEM and CSM states of the last record, the burns' Δv and the RCS left
+    the summary's; the run has no touchdown or cut-off figures."""
+    from lemsim.analysis import sensitivity as sens
+
+    b, s, reason, tel = flown
+    tel = {**tel, "dps.flow_kgps": np.zeros(len(tel["time_s"]))}
+    idx, have = sens.figure_records(b.params, s, tel, reason)
+    f = np.asarray(sens.figures(b.params, s, sens.pick_records(tel, idx), sens.record_constants(tel, idx, reason),
+                                False))
+    got = {name: float(x) for name, x, ok in zip(sens.FIGURES, f, have) if ok}
+    r, v = _vec(tel, "true.position"), _vec(tel, "true.velocity")
+    rho, rho_dot = _vec(tel, "csm.position") - r, _vec(tel, "csm.velocity") - v
+    rng = np.linalg.norm(rho)
+    assert got["final_range_m"] == pytest.approx(rng, rel=1e-12)
+    assert got["final_range_rate_mps"] == pytest.approx(rho @ rho_dot / rng, rel=1e-9, abs=1e-12)
+    assert got["final_relative_speed_mps"] == pytest.approx(np.linalg.norm(rho_dot), rel=1e-9)
+    summ = summarize("rendezvous", "", reason, tel, b.params, s)
+    for k in ("rendezvous_delta_v_mps", "rcs_propellant_left_kg", "periapsis_altitude_m", "apoapsis_altitude_m"):
+        assert got[k] == pytest.approx(summ[k], rel=1e-9), k
+    assert not any(k.startswith(("touchdown_", "cutoff_", "miss_")) for k in got), sorted(got)
+
+
 def test_corrections_midcourse_times_gates_once_each_and_braking(flown):
     b, s, _, tel = flown
     rs = s.lgc.rendezvous

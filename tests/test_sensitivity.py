@@ -225,3 +225,41 @@ def test_dependence_follows_jax_symbolic_zeros_through_control_flow():
                                                                      False, True]
     assert sens._dependence(jaxpr, [True, False, False, False]) == [False, False, False, False, False, False, True,
                                                                      False, False]
+
+
+def test_the_final_orbits_apsides_have_the_two_body_derivative_in_a_coast():
+    """A minute's coast under the spherical Moon (no engine, no jets): the final orbit's
+    periapsis and apoapsis altitudes are the initial state's (two-body invariants), so their whole-
+    run Jacobian w.r.t. the initial velocity and position is the gradient of the closed form
+    r_p,a = a (1 ∓ e), a = 1/(2/r − v²/μ), e = √(1 − h²/(μ a)), taken here by central differences
+    of NumPy's closed form; the run has no touchdown, ascent or rendezvous figures."""
+    data = scenario.load("coast").model_dump(mode="json", exclude_none=True)
+    data["run"]["duration_s"] = 60.0
+    data.setdefault("world", {})["gravity"] = "spherical"
+    built = scenario.build(scenario.parse(data))
+    names = "state.lem.velocity_mps,state.lem.position_m[0]"
+    res = sens.sensitivity(built, names)
+    mu, radius = float(built.params.mu_m3ps2), float(built.params.terrain.reference_radius_m)
+
+    def apsides(x):
+        r, v = x[:3], x[3:]
+        rn, v2 = np.linalg.norm(r), v @ v
+        a = 1.0 / (2.0 / rn - v2 / mu)
+        h = np.linalg.norm(np.cross(r, v))
+        e = math.sqrt(1.0 - h * h / (mu * a))
+        return np.array([a * (1.0 - e), a * (1.0 + e)]) - radius
+
+    x0 = np.concatenate([np.asarray(built.state.lem.position_m), np.asarray(built.state.lem.velocity_mps)])
+    rows = [res.figures.index("periapsis_altitude_m"), res.figures.index("apoapsis_altitude_m")]
+    np.testing.assert_allclose(res.values[rows], apsides(x0), rtol=0, atol=1e-3)        # conserved to 1 mm
+    for j, k in enumerate([3, 4, 5, 0]):
+        h = 1e-4 if k >= 3 else 1e-1
+        dx = np.zeros(6)
+        dx[k] = h
+        fd = (apsides(x0 + dx) - apsides(x0 - dx)) / (2.0 * h)
+        np.testing.assert_allclose(res.jacobian[rows, j], fd, rtol=1e-5, atol=1e-6 * np.max(np.abs(fd)))
+    assert np.max(np.abs(res.jacobian[rows, :3])) > 100.0                  # s: metres of apsis per m/s
+    have = np.isfinite(res.values)
+    assert {f for f, ok in zip(res.figures, have) if ok} == {
+        "dps_propellant_left_kg", "aps_propellant_left_kg", "rcs_propellant_left_kg",
+        "periapsis_altitude_m", "apoapsis_altitude_m"}

@@ -35,6 +35,15 @@ def solve3(m, b):
                       c02 * x + c12 * y + c22 * z], -1) / det[..., None]
 
 
+def safe_norm(v):
+    """|v| over the last axis, with derivative 0 (not NaN) at v = 0: under ``jvp`` the plain norm's
+    derivative there is 0/0, which a run's tangents would then carry for the rest of the run (a
+    norm of a force that is zero while the engines are off)."""
+    n2 = jnp.sum(v * v, axis=-1)
+    ok = n2 > 0.0
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, n2, 1.0)), 0.0)
+
+
 def dot3(a, b):
     """``a · b`` of 3-vectors, as a fixed chain of multiply-adds."""
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]

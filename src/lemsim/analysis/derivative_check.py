@@ -158,11 +158,11 @@ def run_figures(built, p, s) -> tuple[np.ndarray, str]:
     from lemsim.sim.run import run
 
     final, reason, tel = run(p, s, built.config)
-    last = {"dps.propellant_kg": np.asarray(tel["dps.propellant_kg"])[-1], "dps.flow_kgps": 0.0}
-    has_lgc = p.lgc is not None and final.lgc is not None and float(p.lgc.program) < 0.5
-    f = np.array(sens.figures(p, final, last, has_lgc), dtype=float)
-    if reason != "touchdown":
-        f[:9] = np.nan                      # the touchdown figures, as the sensitivity leaves them
+    tel = {**tel, "dps.flow_kgps": np.zeros(len(tel["time_s"]))}      # (the derivative's only)
+    idx, have = sens.figure_records(p, final, tel, reason)
+    f = np.array(sens.figures(p, final, sens.pick_records(tel, idx), sens.record_constants(tel, idx, reason),
+                              bool(have[sens.FIGURES.index("miss_m")])), dtype=float)
+    f[~have] = np.nan                       # the figures the run has not, as the sensitivity leaves them
     return f, reason
 
 

@@ -3,10 +3,19 @@ by forward-mode autodiff through the whole closed-loop run.
 
 The run is the single run of ``sim.run.run`` — the same chunks, judged the same way between
 them — with each chunk pushed forward by ``jax.jvp`` for every direction at once (``vmap`` over
-the tangents: ``jacfwd`` over the chunked scan). The figures come from the end of the run:
-the touchdown record (time, vertical and horizontal speed, tilt, position — latitude,
-longitude and, with the LGC, the miss downrange / crossrange of the target site), and the DPS
-propellant of the last kept record.
+the tangents: ``jacfwd`` over the chunked scan). The figures (``FIGURES``) are the summary's
+(``analysis.summary``), as far as a run has them (``figure_records``):
+
+- a landing: the touchdown record (time, vertical and horizontal speed, tilt, position —
+  latitude, longitude and, with the LGC, the miss downrange / crossrange of the target site) and
+  the DPS propellant of the last kept record;
+- every run: the APS propellant left (an ascent's at its cut-off record) and, unless it ended at a
+  touchdown, the RCS propellant left; off the surface at the end, the final orbit's periapsis and
+  apoapsis altitudes;
+- an ascent (sheet N) once the LGC has cut the engine off: the cut-off signal's time, and at the
+  cut-off record (``summary.ascent_records``) the altitude, horizontal and radial speeds, the
+  insertion orbit's apsides and the burn's Δv; in mode (a) the intercept miss;
+- a rendezvous (program 3): the final range, range rate, relative speed and the burns' Δv.
 
 Touchdown is an event inside a frame: ``sim.step`` interpolates the contact instant and point
 from the end-of-frame altitude and velocity (``τ = h/ḣ``), so the touchdown time and position
@@ -20,7 +29,12 @@ after the contact, and the engine burns on until the LGC cuts it; that record mo
 contact on average (a Monte Carlo's runs cross record boundaries), so the propellant's
 derivative includes the burn's shift, −ṁ δt_td (ṁ the DPS flow of the record before the contact:
 ≈ 15 kg per σ of the exhaust velocity on the dispersed descent, docs/performance.md).
-"""
+
+The ascent's cut-off is an event in time too: the LGC schedules the engine-off signal at a
+continuous time (N-47, N-51: T_GO − T_E into the cycle) and the engine takes the fraction of the
+frame before it (``lgc.ascent.ascent_cutoff``), so the cut-off time and the insertion state are
+differentiable; the cut-off record moves with the cut-off as the touchdown's does, and the figures
+read there follow it (``figures``)."""
 
 from __future__ import annotations
 
@@ -41,10 +55,27 @@ from lemsim.sim.state import Inputs
 
 _PATH = re.compile(r"^(?P<leaf>[A-Za-z_][A-Za-z0-9_.]*)(\[(?P<k>\d+)\])?$")
 
-#: the figures (row order of the Jacobian)
-FIGURES = ("touchdown_time_s", "touchdown_latitude_deg", "touchdown_longitude_deg",
-           "touchdown_vertical_speed_mps", "touchdown_horizontal_speed_mps", "touchdown_tilt_deg",
-           "miss_downrange_m", "miss_crossrange_m", "miss_m", "dps_propellant_left_kg")
+#: the figures (row order of the Jacobian), each as ``analysis.summary`` names it; a run has those
+#: that mean something for it (``figure_records``), the others are NaN
+TOUCHDOWN_FIGURES = ("touchdown_time_s", "touchdown_latitude_deg", "touchdown_longitude_deg",
+                     "touchdown_vertical_speed_mps", "touchdown_horizontal_speed_mps", "touchdown_tilt_deg")
+MISS_FIGURES = ("miss_downrange_m", "miss_crossrange_m", "miss_m")
+ORBIT_FIGURES = ("periapsis_altitude_m", "apoapsis_altitude_m")
+ASCENT_FIGURES = ("cutoff_time_s", "cutoff_altitude_m", "cutoff_horizontal_speed_mps", "cutoff_radial_speed_mps",
+                  "insertion_apoapsis_altitude_m", "insertion_periapsis_altitude_m", "burn_delta_v_mps",
+                  "intercept_miss_m")
+RENDEZVOUS_FIGURES = ("final_range_m", "final_range_rate_mps", "final_relative_speed_mps", "rendezvous_delta_v_mps")
+FIGURES = (*TOUCHDOWN_FIGURES, *MISS_FIGURES, "dps_propellant_left_kg", "aps_propellant_left_kg",
+           "rcs_propellant_left_kg", *ORBIT_FIGURES, *ASCENT_FIGURES, *RENDEZVOUS_FIGURES)
+
+#: the records' channels the figures read, recorded with their tangents (``end_check_chunk``)
+_XYZ = tuple(f"{q}_{a}_{u}" for q, u in (("true.position", "m"), ("true.velocity", "mps"),
+                                         ("csm.position", "m"), ("csm.velocity", "mps")) for a in "xyz")
+TANGENT_CHANNELS = ("true.altitude_m", "true.delta_v_mps", "dps.propellant_kg", "aps.propellant_kg",
+                    "rcs.propellant_kg", *_XYZ)
+#: the records figure_records picks: the last kept one, the ascent's cut-off record and the record
+#: before its ignition (``summary.ascent_records``)
+RECORDS = ("last", "cutoff", "before_ignition")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -264,26 +295,131 @@ def tangent_sets(p, s, wrt: list[Wrt]):
     return pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff
 
 
-def figures(p, s, tel_last: dict, has_lgc: bool) -> jnp.ndarray:
-    """The figure vector (``FIGURES``; NaN where the run has none) from the final state and the
-    last kept telemetry record, in jnp."""
+def figure_records(p, s, series: dict, reason: str) -> tuple[dict, np.ndarray]:
+    """Where a run's figures are read, on the host: (the index of each of ``RECORDS`` in the run's
+    kept records ``series`` — channel -> array, ``time_s`` and ``true.landed`` among them —; the
+    mask of the ``FIGURES`` the run has). The figures a run has are the summary's (``analysis.summary``):
+    the touchdown's after a touchdown (the miss when the LGC flew the descent), the propellants,
+    the orbit's apsides when the run ends off the surface, the ascent's cut-off figures once the
+    LGC has cut the engine off and the cut-off record is kept, the rendezvous figures once program
+    3 has run. Not the RCS propellant after a touchdown: its record moves with the contact, and the
+    RCS use between them has no model here (``figures``)."""
+    from lemsim.analysis.summary import ascent_records
+
+    t = np.asarray(series["time_s"])
+    last = len(t) - 1
+    have = dict.fromkeys(FIGURES, False)
+    have.update(dps_propellant_left_kg=True, aps_propellant_left_kg=True, rcs_propellant_left_kg=reason != "touchdown")
+    mission = p.mission is not None and s.mission is not None
+    if math.isfinite(float(s.touchdown.time_s)) and (reason == "touchdown" or mission):
+        have.update(dict.fromkeys(TOUCHDOWN_FIGURES, True))
+        lgc_descent = p.lgc is not None and s.lgc is not None and float(p.lgc.program) < 0.5 \
+            and math.isfinite(float(s.lgc.pdi_time_s))
+        have.update(dict.fromkeys(MISS_FIGURES, lgc_descent))
+    if not float(np.asarray(series["true.landed"])[last]) > 0.5:
+        have.update(dict.fromkeys(ORBIT_FIGURES, True))             # (NaN for an escape: e ≥ 1)
+    idx = {"last": last, "cutoff": last, "before_ignition": 0}      # (the APS propellant's record is "cutoff")
+    if p.lgc is not None and s.lgc is not None and float(s.lgc.ascent.phase) > 0.5:
+        a = s.lgc.ascent
+        t_cut = float(a.cutoff_time_s)
+        k, k0 = ascent_records(t, float(a.ignition_time_s), t_cut)
+        if math.isfinite(t_cut) and float(a.phase) >= 3.5:
+            have["cutoff_time_s"] = True
+            if k is not None:
+                idx.update(cutoff=k, before_ignition=k0)
+                have.update(dict.fromkeys(ASCENT_FIGURES[1:-1], True))
+                have["intercept_miss_m"] = float(p.lgc.ascent.mode) > 0.5 and math.isfinite(float(a.planned_intercept_s))
+    if p.lgc is not None and s.lgc is not None and s.lgc.rendezvous is not None \
+            and float(s.lgc.rendezvous.stage) > 0.5:
+        have.update(dict.fromkeys(RENDEZVOUS_FIGURES, True))
+    return idx, np.array([have[f] for f in FIGURES])
+
+
+def record_constants(series: dict, idx: dict, reason: str) -> dict:
+    """What ``figures`` takes from the records without a derivative: the DPS flow of the record
+    before a touchdown (0 otherwise) and the cut-off record's time."""
+    last, flow = idx["last"], np.asarray(series["dps.flow_kgps"])
+    return {"flow": np.asarray(float(flow[last - 1]) if reason == "touchdown" and last >= 1 else 0.0),
+            "cutoff_record_time_s": np.asarray(float(np.asarray(series["time_s"])[idx["cutoff"]]))}
+
+
+def pick_records(series: dict, idx: dict, axis: int = -1) -> dict:
+    """The ``TANGENT_CHANNELS`` of ``series`` at the ``RECORDS`` of ``idx`` (``figure_records``):
+    ``figures``' record argument (``axis``: the records' axis; for tangents (K, n) arrays)."""
+    return {r: {c: np.take(np.asarray(series[c]), idx[r], axis=axis) for c in TANGENT_CHANNELS} for r in RECORDS}
+
+
+def figures(p, s, rec: dict, const: dict, has_lgc: bool) -> jnp.ndarray:
+    """The figure vector (``FIGURES``, in jnp) from the final state, the records ``rec``
+    (``pick_records``) and their constants (``record_constants``); a figure the run does not have is whatever its formula gives there (the
+    mask of ``figure_records`` says which to keep). Formulas as ``analysis.summary``'s.
+
+    Where a figure is read at a record that moves with an event (on average over a Monte Carlo,
+    whose runs cross record boundaries), its derivative follows the record (``value_with_derivative``):
+    the DPS propellant at the record after the contact −ṁ δt_td (ṁ the DPS flow of the record
+    before the contact); the ascent's cut-off altitude, radial and horizontal speed at the record
+    after the cut-off their two-body rates × δt_cut (ḣ = v_r, v̇_r = −μ/r² + v_h²/r,
+    v̇_h = −v_r v_h/r; the apsides, the burn's Δv and the APS propellant do not move in the coast).
+    The rest are pathwise (the end time is fixed)."""
     from lemsim.analysis.summary import touchdown_miss
+    from lemsim.lgc.conics import state_to_elements
+    from lemsim.lgc.kepler import kepler_universal
+    from lemsim.vehicle.csm import csm_state_at
     from lemsim.world.moon import latlon_from_s
+
+    deg = 180.0 / jnp.pi
+    nan = jnp.asarray(jnp.nan)
+    sg = jax.lax.stop_gradient
+    last, cut, ign = rec["last"], rec["cutoff"], rec["before_ignition"]
+    vec = lambda r, q, u: jnp.stack([r[f"{q}_{a}_{u}"] for a in "xyz"])  # noqa: E731
+    mu, radius = p.mu_m3ps2, p.terrain.reference_radius_m
+
+    def apsides(r, v):
+        el = state_to_elements(r, v, mu)
+        a, e = el.semi_major_axis_m, el.eccentricity
+        return a * (1.0 - e) - radius, a * (1.0 + e) - radius
 
     td = s.touchdown
     lat, lon, _ = latlon_from_s(td.position_s_m)
-    deg = 180.0 / jnp.pi
-    nan = jnp.asarray(jnp.nan)
     if has_lgc:
         m = touchdown_miss(p, s)
         miss = [m["miss_downrange_m"], m["miss_crossrange_m"], m["miss_m"]]
     else:
         miss = [nan, nan, nan]
     # the record moves with the contact: −ṁ δt_td in derivative, nothing in value
-    flow = jax.lax.stop_gradient(tel_last["dps.flow_kgps"])
-    prop = value_with_derivative(tel_last["dps.propellant_kg"], tel_last["dps.propellant_kg"] - flow * td.time_s)
-    return jnp.stack([td.time_s, lat * deg, lon * deg, td.vertical_speed_mps, td.horizontal_speed_mps,
-                      td.tilt_rad * deg, *miss, prop])
+    prop = value_with_derivative(last["dps.propellant_kg"], last["dps.propellant_kg"] - sg(const["flow"]) * td.time_s)
+    r, v = vec(last, "true.position", "m"), vec(last, "true.velocity", "mps")
+    peri, apo = apsides(r, v)
+    out = [td.time_s, lat * deg, lon * deg, td.vertical_speed_mps, td.horizontal_speed_mps, td.tilt_rad * deg,
+           *miss, prop, cut["aps.propellant_kg"], last["rcs.propellant_kg"], peri, apo]     # (cut: last without a cut-off)
+    # the ascent's cut-off record
+    asc = s.lgc.ascent if s.lgc is not None else None
+    t_cut = jnp.where(jnp.isfinite(asc.cutoff_time_s), asc.cutoff_time_s, 0.0) if asc is not None else nan
+    rc, vc = vec(cut, "true.position", "m"), vec(cut, "true.velocity", "mps")
+    rn = jnp.linalg.norm(rc)
+    up = rc / rn
+    vr = jnp.dot(vc, up)
+    vh = jnp.linalg.norm(vc - vr * up)
+    follow = lambda x, rate: value_with_derivative(x, x + sg(rate) * t_cut)  # noqa: E731
+    i_peri, i_apo = apsides(rc, vc)
+    if asc is not None and p.lgc is not None:
+        t_i = asc.planned_intercept_s
+        t_k = const["cutoff_record_time_s"]
+        r_ti, _ = kepler_universal(rc, vc, jnp.where(jnp.isfinite(t_i), t_i - t_k, 0.0), mu)
+        c_r, _ = csm_state_at(s.csm, jnp.where(jnp.isfinite(t_i), t_i, 0.0) - s.csm.time_since_epoch_s, mu)
+        i_miss = jnp.linalg.norm(r_ti - c_r)
+    else:
+        i_miss = nan
+    out += [asc.cutoff_time_s if asc is not None else nan, follow(cut["true.altitude_m"], vr),
+            follow(vh, -vr * vh / rn), follow(vr, -mu / rn ** 2 + vh ** 2 / rn), i_apo, i_peri,
+            cut["true.delta_v_mps"] - ign["true.delta_v_mps"], i_miss]
+    # the rendezvous, at the last record
+    rho = vec(last, "csm.position", "m") - r
+    rho_dot = vec(last, "csm.velocity", "mps") - v
+    rng = jnp.linalg.norm(rho)
+    rdv = s.lgc.rendezvous.total_dv_mps if s.lgc is not None and s.lgc.rendezvous is not None else nan
+    out += [rng, jnp.dot(rho, rho_dot) / rng, jnp.linalg.norm(rho_dot), rdv]
+    return jnp.stack([jnp.asarray(x, dtype=jnp.float64) for x in out])
 
 
 @dataclasses.dataclass
@@ -339,9 +475,7 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
     done = 0
     reason = "end time"
     stops = stops_of(cfg)
-    cut = None
-    tel = tel_tan = None
-    flow_before = 0.0                          # the DPS flow of the record before the contact
+    kept, kept_tan = [], []                    # the kept records of each chunk, and their tangents
     while done < end_record:
         (sf, tel), (ts, tel_tan), (si, tel_i) = jvp_chunk(pf, pi, sf, si, stops, tp, ts)
         tel_np = {k: np.asarray(v) for k, v in tel.items()}
@@ -359,35 +493,32 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
         if hits.size:
             cut = int(hits[0]) + 1
             reason = END_REASONS[int(ends[hits[0]])]
-            if cut >= 2:
-                flow_before = float(tel_np["dps.flow_kgps"][cut - 2])
+        kept.append({k: v[:cut] for k, v in tel_np.items()})
+        kept_tan.append({k: np.asarray(v)[:, :cut] for k, v in tel_tan.items()})
+        if hits.size:
             break
-        flow_before = float(tel_np["dps.flow_kgps"][n - 1])
-    if tel is None:
+    if not kept:
         raise ValueError("the run is shorter than one record: nothing to differentiate")
-    k = cut - 1
-    flow = flow_before if reason == "touchdown" else 0.0
-    last = {"dps.propellant_kg": tel["dps.propellant_kg"][k], "dps.flow_kgps": jnp.asarray(flow)}
-    last_tan = {"dps.propellant_kg": tel_tan["dps.propellant_kg"][:, k],
-                "dps.flow_kgps": jnp.zeros(tel_tan["dps.propellant_kg"].shape[0])}
-    has_lgc = p.lgc is not None and s.lgc is not None and float(p.lgc.program) < 0.5
+    series = {k: np.concatenate([c[k] for c in kept]) for k in kept[0]}
+    series_tan = {k: np.concatenate([c[k] for c in kept_tan], axis=1) for k in kept_tan[0]}
+    final = _merge(s_def, s_mask, sf, si)
+    idx, have = figure_records(p, final, series, reason)
+    has_lgc = bool(have[FIGURES.index("miss_m")])
     vals, jac = _figures_fn(p_def, p_mask, s_def, s_mask, p_diff, s_diff, has_lgc)(
-        pf, pi, sf, si, last, tp, ts, last_tan)
+        pf, pi, sf, si, pick_records(series, idx), record_constants(series, idx, reason), tp, ts,
+        pick_records(series_tan, idx))
     vals, jac = np.array(vals), np.array(jac).T
-    if reason != "touchdown":
-        vals[:9] = np.nan
-        jac[:9] = np.nan
-    elif not has_lgc:
-        jac[6:9] = np.nan
+    vals[~have] = np.nan
+    jac[~have] = np.nan
     nominal = []
     for w in wrt:
         v = np.asarray(_get(p if w.table == "params" else built.state, w.leaf))
         nominal.append(float(v if w.element is None else v[w.element]))
-    summary_like = {"touchdown_vertical_speed_mps": vals[3], "touchdown_horizontal_speed_mps": vals[4],
-                    "touchdown_tilt_deg": vals[5]}
+    summary_like = {f: vals[FIGURES.index(f)] for f in ("touchdown_vertical_speed_mps",
+                                                        "touchdown_horizontal_speed_mps", "touchdown_tilt_deg")}
     return Sensitivity(wrt=[w.name for w in wrt], figures=list(FIGURES), values=vals, jacobian=jac,
                        nominal=nominal, end_reason=end_reason(reason, summary_like),
-                       end_time_s=float(np.asarray(tel["time_s"])[k]))
+                       end_time_s=float(series["time_s"][idx["last"]]))
 
 
 #: the sensitivity's chunk length at most, in records
@@ -396,40 +527,39 @@ CHUNK_RECORDS = 50
 
 @functools.lru_cache(maxsize=8)
 def _figures_fn(p_def, p_mask, s_def, s_mask, p_diff, s_diff, has_lgc: bool):
-    """jit(p floats, p ints, s floats, s ints, last record, K param tangents, K state tangents,
-    K record tangents) -> (figures, (K, figures) tangents): :func:`figures` pushed forward along
-    every direction (one compile per structure, not per call)."""
+    """jit(p floats, p ints, s floats, s ints, the records, their constants, K param tangents,
+    K state tangents, K record tangents) -> (figures, (K, figures) tangents): :func:`figures`
+    pushed forward along every direction (one compile per structure, not per call)."""
 
-    def one(pf, pi, sf, si, last, tp_k, ts_k, lt_k):
+    def one(pf, pi, sf, si, rec, const, tp_k, ts_k, rt_k):
         pd, pc = _pick(pf, p_diff), _pick(pf, p_diff, False)
         sd, sc = _pick(sf, s_diff), _pick(sf, s_diff, False)
 
-        def fig(pd_, sd_, lt):
+        def fig(pd_, sd_, r):
             return figures(_merge(p_def, p_mask, _unpick(p_diff, pd_, pc), pi),
-                           _merge(s_def, s_mask, _unpick(s_diff, sd_, sc), si), lt, has_lgc)
+                           _merge(s_def, s_mask, _unpick(s_diff, sd_, sc), si), r, const, has_lgc)
 
-        return jax.jvp(fig, (pd, sd, last), (tp_k, ts_k, lt_k))
+        return jax.jvp(fig, (pd, sd, rec), (tp_k, ts_k, rt_k))
 
-    return jax.jit(jax.vmap(one, in_axes=(None, None, None, None, None, 0, 0, 0), out_axes=(None, 0)))
+    return jax.jit(jax.vmap(one, in_axes=(None, None, None, None, None, None, 0, 0, 0), out_axes=(None, 0)))
 
 
 def end_check_chunk(frames_per_record: int, records_per_chunk: int):
     """``sim.run.chunk_function``'s scan (``sim.run.records_to_end``: no records flown after the
-    end) with only the channels the end conditions need (the full telemetry's visual and IMU
-    channels would be pushed forward for nothing), plus a flag of a non-finite rigid-body state
-    (the full run checks every channel)."""
-    from lemsim.sim.run import records_to_end
-    from lemsim.sim.state import time_s
+    end) with only the channels the end conditions and the figures need (``TANGENT_CHANNELS``;
+    the full telemetry's visual and IMU channels would be pushed forward for nothing: XLA drops
+    them, ``sim.run.recorded_channels``), plus a flag of a non-finite rigid-body state (the full
+    run checks every channel)."""
+    from lemsim.sim.run import records_to_end, recorded_channels
     from lemsim.sim.step import advance
     from lemsim.vehicle import propulsion as prop
 
     u = Inputs.none()
+    channels = recorded_channels(("time_s", "frame", *TANGENT_CHANNELS))
 
     def observe(p, s):
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(s.lem)]))
-        return {"time_s": time_s(p, s), "frame": s.frame, "true.landed": s.landed,
-                "dps.propellant_kg": s.lem.dps_propellant_kg,
-                "dps.throttle_command": s.dps_throttle_command * s.dps_on,
+        return {**channels(p, s),
                 "dps.flow_kgps": jax.lax.stop_gradient(prop.forces_and_torques(
                     p.propulsion, jnp.zeros(3), s.dps_throttle, jnp.zeros(2), 0.0, jnp.zeros(16),
                     s.staged)[2]),
@@ -455,9 +585,9 @@ def _jvp_chunk_fn(frames_per_record: int, records_per_chunk: int, p_def, p_mask,
         st, tel, ends = fn(_merge(p_def, p_mask, _unpick(p_diff, pd, pc), pi),
                            _merge(s_def, s_mask, _unpick(s_diff, sd, sc), si), stops)
         floats, ints, _, _ = _split(st)
-        tel_f = {k: v for k, v in tel.items() if _is_float(v) and k != "dps.propellant_kg"}
+        tel_f = {k: v for k, v in tel.items() if _is_float(v) and k not in TANGENT_CHANNELS}
         tel_i = {**{k: v for k, v in tel.items() if not _is_float(v)}, "end": ends}
-        return ((_pick(floats, s_diff), {"dps.propellant_kg": tel["dps.propellant_kg"]}),
+        return ((_pick(floats, s_diff), {k: tel[k] for k in TANGENT_CHANNELS}),
                 (ints, tel_i, _pick(floats, s_diff, False), tel_f))
 
     def one(pf, pi, sf, si, stops, tp_k, ts_k):

@@ -132,12 +132,27 @@ def summarize(scenario_name: str, epoch_utc: str, reason: str, tel: dict, p: Sim
 
 
 
-def ascent_figures(p: SimParams, s: SimState, tel: dict, settle_s: float = 1.0) -> dict:
+#: the ascent's cut-off record: the first ``CUTOFF_SETTLE_S`` (five APS tail-off time constants)
+#: after the LGC's cut-off signal, when the tail-off is over
+CUTOFF_SETTLE_S = 1.0
+
+
+def ascent_records(t, ignition_time_s: float, cutoff_time_s: float,
+                   settle_s: float = CUTOFF_SETTLE_S) -> tuple[int | None, int]:
+    """(the cut-off record — the first ``settle_s`` after the cut-off signal, None when the run
+    has none —, the record before ignition) of record times ``t``: where :func:`ascent_figures`
+    and the sensitivity's figures (``analysis.sensitivity``) read the ascent."""
+    t = np.asarray(t)
+    after = np.nonzero(t >= cutoff_time_s + settle_s - 1e-9)[0] if math.isfinite(cutoff_time_s) else []
+    i0 = int(np.searchsorted(t, ignition_time_s - 1e-9))
+    return (int(after[0]) if len(after) else None), max(i0 - 1, 0)
+
+
+def ascent_figures(p: SimParams, s: SimState, tel: dict, settle_s: float = CUTOFF_SETTLE_S) -> dict:
     """Powered-ascent figures (sheet N): lift-off (the first record off the surface), the LGC's
-    ignition and cut-off-signal times, the burn time between them, and the cut-off state — the
-    first record ``settle_s`` (five tail-off time constants) after the cut-off signal, when the
-    tail-off is over: true altitude, inertial horizontal and radial speeds, the insertion orbit's
-    apsides (two-body, μ of the truth's point mass, above the reference radius), the Δv of the
+    ignition and cut-off-signal times, the burn time between them, and the cut-off state at the
+    record of :func:`ascent_records`, the tail-off over: true altitude, inertial horizontal and
+    radial speeds, the insertion orbit's apsides (two-body, μ of the truth's point mass, above the reference radius), the Δv of the
     burn (|F/m| dt from ignition) and the APS propellant left. In mode (a) the intercept time
     and the miss: the cut-off state propagated on its conic to T_I (Kepler) against the CSM."""
     from lemsim.lgc.kepler import kepler_universal
@@ -169,10 +184,9 @@ def ascent_figures(p: SimParams, s: SimState, tel: dict, settle_s: float = 1.0) 
         return out
     out["cutoff_time_s"] = t_cut
     out["burn_time_s"] = t_cut - t_ign
-    after = np.nonzero(t >= t_cut + settle_s - 1e-9)[0]
-    if not after.size:
+    k, before_ignition = ascent_records(t, t_ign, t_cut, settle_s)
+    if k is None:
         return out
-    k = int(after[0])
     r = np.array([tel[f"true.position_{c}_m"][k] for c in "xyz"])
     v = np.array([tel[f"true.velocity_{c}_mps"][k] for c in "xyz"])
     up = r / np.linalg.norm(r)
@@ -181,7 +195,6 @@ def ascent_figures(p: SimParams, s: SimState, tel: dict, settle_s: float = 1.0) 
     el = state_to_elements(r, v, mu)
     sma, e = float(el.semi_major_axis_m), float(el.eccentricity)
     radius = float(p.terrain.reference_radius_m)
-    i0 = int(np.searchsorted(t, t_ign - 1e-9))
     out.update({
         "cutoff_record_time_s": float(t[k]),
         "cutoff_altitude_m": float(tel["true.altitude_m"][k]),
@@ -189,7 +202,7 @@ def ascent_figures(p: SimParams, s: SimState, tel: dict, settle_s: float = 1.0) 
         "cutoff_radial_speed_mps": vr,
         "insertion_apoapsis_altitude_m": sma * (1.0 + e) - radius,
         "insertion_periapsis_altitude_m": sma * (1.0 - e) - radius,
-        "burn_delta_v_mps": float(tel["true.delta_v_mps"][k] - tel["true.delta_v_mps"][max(i0 - 1, 0)]),
+        "burn_delta_v_mps": float(tel["true.delta_v_mps"][k] - tel["true.delta_v_mps"][before_ignition]),
         "aps_propellant_left_kg": float(tel["aps.propellant_kg"][k]),
     })
     t_i = float(a.planned_intercept_s)               # T_I in force (the window's or the pad load)

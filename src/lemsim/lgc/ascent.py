@@ -40,8 +40,8 @@ import jax.numpy as jnp
 from jax import lax
 
 from lemsim.lgc.ascent_prelaunch import PrelaunchParams, PrelaunchResult, empty_result
-from lemsim.lgc.descent import DPS_FTP_THRUST_N, _safe_norm, _unit, guidance_coefficients  # NaN-safe norm, unit
-from lemsim.numerics import dot3, matvec3, ordered_sum
+from lemsim.lgc.descent import DPS_FTP_THRUST_N, _unit, guidance_coefficients  # NaN-safe unit
+from lemsim.numerics import dot3, matvec3, ordered_sum, safe_norm
 from lemsim.pytree import pytree_dataclass, replace, tree_where
 
 Array = jnp.ndarray
@@ -209,7 +209,7 @@ def effective_gravity(position, velocity, mu):
     a_Tx = g_eff + C1 + C2 T_GO makes r̈ follow the linear law (as sheet M's M-PD1 compensates
     gravity, and as Luminary's GEFF does).
     """
-    r = _safe_norm(_f64(position))
+    r = safe_norm(_f64(position))
     r = jnp.where(r > 0.0, r, 1.0)
     rdot = jnp.sum(position * velocity, -1) / r
     v2 = jnp.sum(velocity * velocity, -1)
@@ -469,7 +469,7 @@ def ascent_guidance(p: AscentParams, st: AscentState, r, v, gravity_fn, mu, site
     r_p = r - dot3(r, n) * n
     x = _unit(r_p)
     y = _unit(jnp.cross(n, x))
-    rn = _safe_norm(r)
+    rn = safe_norm(r)
     r_d = site_radius_m + p.target_altitude_m
     vh = dot3(v, y)
     g_now = gravity_fn(r)
@@ -497,7 +497,7 @@ def ascent_guidance(p: AscentParams, st: AscentState, r, v, gravity_fn, mu, site
         v_req = jnp.where(mode_a & (sol.valid > 0.5), sol.v1_mps, v_req_b)
         g_bar = 0.5 * (g_now + gravity_fn(r_bo))
         vg = velocity_to_be_gained(v_req, v, g_bar, tgo)               # N-PA2
-        tgo, _ = tgo_rocket_equation(_safe_norm(vg), ve, tau, tgo)      # N-41
+        tgo, _ = tgo_rocket_equation(safe_norm(vg), ve, tau, tgo)      # N-41
     # N-50 in LVLH (N-44, N-45), back to M axes (N-46)
     b = lvlh_from_platform(r, n)
     rdot = dot3(v, b[0])

@@ -47,7 +47,7 @@ import jax.numpy as jnp
 
 from lemsim import units
 from lemsim.frames import euler_to_dcm
-from lemsim.numerics import event_select, value_with_derivative
+from lemsim.numerics import event_select, safe_norm, value_with_derivative
 from lemsim.pytree import pytree_dataclass, replace, static_field, tree_where
 from lemsim.world import moon
 
@@ -85,14 +85,8 @@ def push_recent(recent, value):
 
 # --- small vector helpers (NaN-safe under jacfwd) -------------------------------------------------
 
-def _safe_norm(v):
-    n2 = jnp.sum(v * v, axis=-1)
-    ok = n2 > 0.0
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, n2, 1.0)), 0.0)
-
-
 def _unit(v):
-    n = _safe_norm(v)
+    n = safe_norm(v)
     return v / jnp.where(n > 0.0, n, 1.0)[..., None]
 
 
@@ -102,7 +96,7 @@ def rotate_by_rotation_vector(v, w):
     Rodrigues' formula in a form that is smooth at ``w = 0``:
     v + sinc(θ) (w × v) + ½ sinc²(θ/2) (w × (w × v)), θ = |w|.
     """
-    theta = _safe_norm(w)
+    theta = safe_norm(w)
     a = jnp.sinc(theta / jnp.pi)
     b = 0.5 * jnp.sinc(theta / (2.0 * jnp.pi)) ** 2
     wxv = jnp.cross(w, v)
@@ -123,7 +117,7 @@ def site_axes(site_g, downrange_ref_g):
 
 def lunar_gravity(position_g, mu=moon.MU_M3PS2):
     """Spherical gravity g = −μ r / r³ (the LGC's model; the seed's g_X, g_Y, g_Z)."""
-    r = _safe_norm(position_g)
+    r = safe_norm(position_g)
     r = jnp.where(r > 0.0, r, 1.0)
     return -mu * position_g / (r ** 3)[..., None]
 
@@ -554,7 +548,7 @@ def tgo_margin(tgo, position, velocity, target_position_fn: Callable, gravity, a
     """
     r_d, v_d = target_position_fn(tgo)
     a = initial_thrust_acceleration(position, velocity, r_d, v_d, gravity, tgo)
-    return _safe_norm(a) / accel_max - 1.0
+    return safe_norm(a) / accel_max - 1.0
 
 
 # --- targets in G --------------------------------------------------------------------------------------
@@ -664,8 +658,8 @@ def ftp_thrust_vector(a_t, thrust_required_n, at_ftp, p: ThrottleParams, thrust_
         * p.rated_thrust_n
     u_ftp = _unit(jnp.where(fill_enabled, fill_braking(a_t, f_ftp / mass_kg, g_from_site), a_t))
     t_vec = event_select(go, flipped, f_ftp * u_ftp, f_band * _unit(a_t), m_now, m_prev, m_window, n_window)
-    f_model = _safe_norm(t_vec)
-    scale = jax.lax.stop_gradient(_safe_norm(a_dir) / jnp.maximum(f_model, 1e-9))
+    f_model = safe_norm(t_vec)
+    scale = jax.lax.stop_gradient(safe_norm(a_dir) / jnp.maximum(f_model, 1e-9))
     return (value_with_derivative(throttle, f_model / p.rated_thrust_n),
             value_with_derivative(thrust, f_model), at_ftp_new,
             value_with_derivative(a_dir, t_vec * scale))
@@ -699,7 +693,7 @@ def hover_to_touchdown_accel(targets: DescentTargets, phase, position_g, velocit
     v_h = v_rel - jnp.sum(v_rel * up, -1, keepdims=True) * up
     rel = site_g - position_g
     e = rel - jnp.sum(rel * up, -1, keepdims=True) * up          # LEM → hover point, horizontal
-    d = _safe_norm(e)
+    d = safe_norm(e)
     e_hat = e / jnp.where(d > 0.0, d, 1.0)[..., None]
     s = jnp.sum(v_h * e_hat, -1)                                  # closing speed
     v_perp = v_h - s[..., None] * e_hat
@@ -715,7 +709,7 @@ def hover_to_touchdown_accel(targets: DescentTargets, phase, position_g, velocit
                         jnp.sqrt(2.0 * 0.5 * targets.max_lateral_accel_mps2 * d))[..., None] * e_hat
     a_translate = -kv * (v_h - v_des)
     a_h = jnp.where(approach[..., None], a_approach, jnp.where(translating[..., None], a_translate, a_null))
-    n_h = _safe_norm(a_h)
+    n_h = safe_norm(a_h)
     a_h = a_h * jnp.minimum(1.0, targets.max_lateral_accel_mps2 / jnp.where(n_h > 0, n_h, 1.0))[..., None]
 
     hs = targets.sink_rate_mps
@@ -843,7 +837,7 @@ def guidance_cycle(targets: DescentTargets, state: GuidanceState, nav: NavInput,
     a_t = jnp.where(powered, a_guid, jnp.where(hover, a_hover, 0.0))
 
     hold = (powered & ~update) | engine_off
-    f_req = nav.mass_kg * _safe_norm(a_t)
+    f_req = nav.mass_kg * safe_norm(a_t)
     # at the full-throttle position the thrust is what the DPS gives, not what was asked: steer so
     # the vertical and crossrange components are the commanded ones and braking takes the rest
     _, g_from_site = site_at(st, t)
@@ -973,7 +967,7 @@ def designate_site(targets: DescentTargets, position_g, body_from_g, window_angl
     d = jnp.sum((plane_pt - position_g) * up, -1) / jnp.where(den != 0.0, den, -1.0)
     valid = (den < 0.0) & (d > 0.0)
     p = position_g + d * los - targets.redesignation_plane_up_m * up
-    r_site = _safe_norm(site_g)
+    r_site = safe_norm(site_g)
     p_sphere = _unit(p) * r_site
     new_site = jnp.where(targets.redesignation_project_to_sphere > 0.5, p_sphere, p)
 
@@ -986,7 +980,7 @@ def designate_site(targets: DescentTargets, position_g, body_from_g, window_angl
     hover = new_site + targets.hover_altitude_m * _unit(new_site)
     los_b = window_line_of_sight_body(window_angle_rad, targets.window_reference_elevation_rad)
     alpha_in, lam_in, a_t0 = phase2_trajectory_parameters(
-        position_g, los, los_b, _safe_norm(targets.phase2_start_thrust_accel_mps2))
+        position_g, los, los_b, safe_norm(targets.phase2_start_thrust_accel_mps2))
     return Redesignation(site_g=new_site, hover_point_g=hover, los_g=los, los_distance_m=d,
                          azimuth_change_rad=phi, valid=valid.astype(jnp.float64),
                          flight_path_angle_rad=alpha_in, thrust_angle_rad=lam_in, start_thrust_accel_g=a_t0)

@@ -46,7 +46,7 @@ import jax
 import jax.numpy as jnp
 
 from lemsim.lgc import descent as dg
-from lemsim.numerics import event_select
+from lemsim.numerics import event_select, safe_norm
 from lemsim.pytree import pytree_dataclass, replace, static_field, tree_where
 from lemsim.world import moon
 
@@ -378,7 +378,7 @@ def guidance_cycle(targets: FlownTargets, state: dg.GuidanceState, nav: dg.NavIn
     zoom = powered & (t_clock - state.t_start_s < pad.zoom_time_s)
     hold = zoom | engine_off
     att = jnp.where(hold, state.attitude_cmd_rad, dg.thrust_direction_angles(a_dir))
-    f_req = nav.mass_kg * dg._safe_norm(a_t)
+    f_req = nav.mass_kg * safe_norm(a_t)
     throttle, thrust, at_ftp = throttle_command(f_req, state.at_ftp, pad, dt_t.throttle, state.thrust_required_prev_n)
     at_ftp = jnp.where(zoom, 1.0, at_ftp)                    # FLATOUT at the end of the trim period
     throttle = jnp.where(zoom, dt_t.throttle.min_fraction, throttle)

@@ -38,7 +38,7 @@ from lemsim.displays import visual
 from lemsim.lgc import computer as lgc_computer
 from lemsim.members import any_member, per_member
 from lemsim.pgns.imu import ImuDrive, imu_state_channels, imu_update
-from lemsim.numerics import matvec3
+from lemsim.numerics import matvec3, safe_norm
 from lemsim.pytree import pytree_dataclass, replace, tree_where
 from lemsim.sim import crew, events, mission, sensors, sequencer
 from lemsim.sim.state import Inputs, SimParams, SimState, Touchdown, time_s
@@ -290,7 +290,7 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
     lem = dynamics.rk4_step(s.lem, controls, mtab, pp, p.gravity, dt, p.moon, t, held=held, frame_mass=mp0)
     mp1 = mass_model.mass_properties(mtab, lem.dps_propellant_kg, lem.aps_propellant_kg,
                                      lem.rcs_propellant_kg, staged)
-    dv_frame = jnp.linalg.norm(force_b) * dt / (0.5 * (mp0.mass_kg + mp1.mass_kg))
+    dv_frame = safe_norm(force_b) * dt / (0.5 * (mp0.mass_kg + mp1.mass_kg))   # (its derivative 0 when coasting)
 
     # 4. surface contact
     t1 = t + dt
