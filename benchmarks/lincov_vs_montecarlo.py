@@ -37,15 +37,19 @@ def compare(runs_parquet: Path, sensitivity_json: Path, figures: list[str] | Non
     sens = json.loads(sensitivity_json.read_text())
     jac = np.array(sens["jacobian"], dtype=float)
     keys = [w if w.startswith("state.") else "params." + w for w in sens["wrt"]]
-    ok = np.array([r == "touchdown" for r in table["end_reason"]])
+    meta = json.loads((runs_parquet.parent / "montecarlo.json").read_text())
+    goal = meta.get("success", "touchdown")       # a landing's runs touch down, others fly to the end time
+    ok = np.array([r == goal for r in table["end_reason"]])
     x = np.column_stack([np.asarray(table[k], dtype=float) for k in keys])[ok]
     xc = x - x.mean(0)
     sd = x.std(0)
-    print(f"{ok.sum()} runs that touched down of {ok.size}; {len(keys)} variables")
+    print(f"{ok.sum()} runs that {meta.get('success_means', goal)} of {ok.size}; {len(keys)} variables")
     for i, fig in enumerate(sens["figures"]):
-        if fig not in table or (figures and fig not in figures):
+        if fig not in table or (figures and fig not in figures) or not np.all(np.isfinite(jac[i])):
             continue
         y = np.asarray(table[fig], dtype=float)[ok]
+        if not np.all(np.isfinite(y)) or y.std() == 0.0:
+            continue
         yc = y - y.mean()
         slope, *_ = np.linalg.lstsq(xc, yc, rcond=None)
         resid = yc - xc @ slope

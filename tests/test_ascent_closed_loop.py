@@ -152,6 +152,31 @@ def test_direct_ascent_conic_meets_the_csm_at_the_intercept_time(intercept):
     assert abs(out["intercept_miss_m"] - miss) < 50.0
 
 
+def test_the_sensitivitys_intercept_figures_are_the_summarys(intercept):
+    """``lemsim sensitivity ascent-intercept``'s figures (``analysis.sensitivity.figures``, in jnp,
+    at the records ``figure_records`` picks) at the flown mode-(a) run: the intercept miss is
+    within 50 m of the SciPy conics' and the summary's to 1e-9, as are the cut-off figures."""
+    from lemsim.analysis import sensitivity as sens
+
+    b, s, reason, tel = intercept
+    tel = {**{k: np.asarray(v) for k, v in tel.items()}, "dps.flow_kgps": np.zeros(len(tel["time_s"]))}
+    idx, have = sens.figure_records(b.params, s, tel, reason)
+    f = np.asarray(sens.figures(b.params, s, sens.pick_records(tel, idx), sens.record_constants(tel, idx, reason),
+                                False))
+    got = {name: float(x) for name, x, ok in zip(sens.FIGURES, f, have) if ok}
+    out = summarize("ascent-intercept", b.scenario.epoch_utc, reason, tel, b.params, s)
+    for k in sens.ASCENT_FIGURES:
+        assert got[k] == pytest.approx(out[k], rel=1e-9, abs=1e-6), k
+    _, _, k = _cutoff_record(tel)
+    r, v = _rv(tel, k)
+    mu = float(b.params.mu_m3ps2)
+    t_i = float(s.lgc.ascent.planned_intercept_s)
+    c = b.state.csm
+    miss = np.linalg.norm(_two_body(r, v, t_i - float(tel["time_s"][k]), mu)
+                          - _two_body(np.asarray(c.epoch_position_m), np.asarray(c.epoch_velocity_mps), t_i, mu))
+    assert abs(got["intercept_miss_m"] - miss) < 50.0, (got["intercept_miss_m"], miss)
+
+
 def test_abort_stage_reaches_orbit():
     """ABORT STAGE at PDI + 400 s: the LGC stages at its next cycle, the APS burns, and the ascent
     stage's orbit (two-body, from its final state) has its perilune above 30,000 ft."""
