@@ -21,6 +21,7 @@ import numpy as np
 
 from lemsim.analysis import sensitivity as S
 from lemsim.sim import scenario
+from lemsim.sim.run import stops_of
 
 
 def main() -> None:
@@ -41,8 +42,9 @@ def main() -> None:
     ts = S._pick(S._tangents(s, wrt, "state"), s_diff)
     fn = S._jvp_chunk_fn(cfg.frames_per_record, a.records_per_chunk, p_def, p_mask, s_def, s_mask, p_diff, s_diff)
     names = [path for path, d in zip(S._float_paths(s), s_diff) if d]
+    stops = stops_of(cfg)
     for _ in range(a.chunks):
-        (sf, tel), (ts, tel_tan), (si, _) = fn(pf, pi, sf, si, tp, ts)
+        (sf, tel), (ts, tel_tan), (si, _) = fn(pf, pi, sf, si, stops, tp, ts)
         mags = [float(np.max(np.abs(np.asarray(x)))) if np.asarray(x).size else 0.0 for x in ts]
         order = np.argsort(mags)[::-1][:a.top]
         landed = float(np.asarray(tel["true.landed"])[-1]) > 0.5
