@@ -404,8 +404,8 @@ def _print_lincov(path: Path) -> None:
                       f"{fp['ellipse_3sigma_semi_minor_m']:.4g} m (major axis at {fp['ellipse_major_azimuth_deg']:.1f}° "
                       "from north)", soft_wrap=True, highlight=False)
     else:
-        console.print(f"linear covariance: no touchdown at the mean point ({d['end_reason_at_mean']}); the σ of "
-                      f"{len(d['figures'])} figures in lincov.json and the report", soft_wrap=True, highlight=False)
+        console.print(f"linear covariance: no touchdown at the mean point ({d['end_reason_at_mean']}); the mean "
+                      f"and σ of {len(d['figures'])} figures in {path}", soft_wrap=True, highlight=False)
     if d["excluded"]:
         console.print("  left out of the linear model: " + ", ".join(x["name"] for x in d["excluded"]),
                       soft_wrap=True, highlight=False)
