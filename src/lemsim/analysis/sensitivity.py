@@ -615,6 +615,8 @@ def write(sens: Sensitivity, out_dir: Path, name: str) -> list[Path]:
     files[1].write_text(f"lemsim sensitivity {name}: end reason {sens.end_reason} at {sens.end_time_s:.3f} s\n"
                         + sens.table())
     ok = [i for i in range(len(sens.figures)) if math.isfinite(sens.values[i])]
+    flat = [sens.figures[i] for i in ok if np.all(sens.jacobian[i] == 0.0)]       # in the table, not drawn
+    ok = [i for i in ok if sens.figures[i] not in flat] or ok[:1]
     fig, axes = plt.subplots(len(ok), 1, figsize=(8, 1.6 * len(ok) + 0.6), squeeze=False)
     for ax, i in zip(axes[:, 0], ok):
         ax.barh(sens.wrt, sens.jacobian[i], color="tab:blue")
@@ -622,6 +624,8 @@ def write(sens: Sensitivity, out_dir: Path, name: str) -> list[Path]:
         ax.tick_params(labelsize=7)
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    fig.savefig(files[2], dpi=90)
+    if flat:
+        fig.text(0.01, 0.0, "no dependence on these variables: " + ", ".join(flat), fontsize=7, va="top")
+    fig.savefig(files[2], dpi=90, bbox_inches="tight")      # (long variable names as labels)
     plt.close(fig)
     return files
