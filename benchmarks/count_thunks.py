@@ -252,6 +252,7 @@ def _jvp_compiled(built, k: int, frames: int):
     from bench_montecarlo import SENSITIVITY_CANDIDATES
 
     from lemsim.analysis import sensitivity as sens
+    from lemsim.sim.run import stops_of
     from lemsim.sim.scenario import ScenarioError
 
     p, s = built.params, built.state
@@ -266,7 +267,7 @@ def _jvp_compiled(built, k: int, frames: int):
     print(f"tangents on {sum(p_diff)} of {len(p_diff)} float parameter leaves, {sum(s_diff)} of {len(s_diff)} "
           "float state leaves")
     fn = sens._jvp_chunk_fn(frames, 1, p_def, p_mask, s_def, s_mask, p_diff, s_diff)
-    return fn.lower(pf, pi, sf, si, sens._pick(sens._tangents(p, wrt, "params"), p_diff),
+    return fn.lower(pf, pi, sf, si, stops_of(built.config), sens._pick(sens._tangents(p, wrt, "params"), p_diff),
                     sens._pick(sens._tangents(s, wrt, "state"), s_diff)).compile()
 
 

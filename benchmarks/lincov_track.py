@@ -31,6 +31,7 @@ def tangent_track(scenario_path: str, wrt: str, records_per_sample: int):
     """[(t, {channel: (K,) derivative})] every ``records_per_sample`` records until touchdown."""
     from lemsim.analysis import sensitivity as S
     from lemsim.sim import scenario
+    from lemsim.sim.run import stops_of
 
     built = scenario.build(scenario.load(scenario_path))
     p, s, cfg = built.params, built.state, built.config
@@ -44,8 +45,9 @@ def tangent_track(scenario_path: str, wrt: str, records_per_sample: int):
     k = len(variables)
     out = []
     end = int(round(cfg.duration_s / (cfg.frames_per_record * float(p.dt_s))))
+    stops = stops_of(cfg)
     for _ in range(end // records_per_sample):
-        (sf, tel), (ts, _), (si, _) = fn(pf, pi, sf, si, tp, ts)
+        (sf, tel), (ts, _), (si, _) = fn(pf, pi, sf, si, stops, tp, ts)
         pos = np.asarray(sf[paths.index("lem.position_m")])
         up = pos / np.linalg.norm(pos)
 
