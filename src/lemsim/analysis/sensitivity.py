@@ -328,7 +328,8 @@ def figure_records(p, s, series: dict, reason: str) -> tuple[dict, np.ndarray]:
             if k is not None:
                 idx.update(cutoff=k, before_ignition=k0)
                 have.update(dict.fromkeys(ASCENT_FIGURES[1:-1], True))
-                have["intercept_miss_m"] = float(p.lgc.ascent.mode) > 0.5 and math.isfinite(float(a.planned_intercept_s))
+                have["intercept_miss_m"] = (float(p.lgc.ascent.mode) > 0.5
+                                            and math.isfinite(float(a.planned_intercept_s)))
     if p.lgc is not None and s.lgc is not None and s.lgc.rendezvous is not None \
             and float(s.lgc.rendezvous.stage) > 0.5:
         have.update(dict.fromkeys(RENDEZVOUS_FIGURES, True))
@@ -351,8 +352,9 @@ def pick_records(series: dict, idx: dict, axis: int = -1) -> dict:
 
 def figures(p, s, rec: dict, const: dict, has_lgc: bool) -> jnp.ndarray:
     """The figure vector (``FIGURES``, in jnp) from the final state, the records ``rec``
-    (``pick_records``) and their constants (``record_constants``); a figure the run does not have is whatever its formula gives there (the
-    mask of ``figure_records`` says which to keep). Formulas as ``analysis.summary``'s.
+    (``pick_records``) and their constants (``record_constants``); a figure the run does not have
+    is whatever its formula gives there (the mask of ``figure_records`` says which to keep).
+    Formulas as ``analysis.summary``'s.
 
     Where a figure is read at a record that moves with an event (on average over a Monte Carlo,
     whose runs cross record boundaries), its derivative follows the record (``value_with_derivative``):
@@ -391,7 +393,7 @@ def figures(p, s, rec: dict, const: dict, has_lgc: bool) -> jnp.ndarray:
     r, v = vec(last, "true.position", "m"), vec(last, "true.velocity", "mps")
     peri, apo = apsides(r, v)
     out = [td.time_s, lat * deg, lon * deg, td.vertical_speed_mps, td.horizontal_speed_mps, td.tilt_rad * deg,
-           *miss, prop, cut["aps.propellant_kg"], last["rcs.propellant_kg"], peri, apo]     # (cut: last without a cut-off)
+           *miss, prop, cut["aps.propellant_kg"], last["rcs.propellant_kg"], peri, apo]   # (cut = last: no cut-off)
     # the ascent's cut-off record
     asc = s.lgc.ascent if s.lgc is not None else None
     t_cut = jnp.where(jnp.isfinite(asc.cutoff_time_s), asc.cutoff_time_s, 0.0) if asc is not None else nan
