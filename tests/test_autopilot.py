@@ -21,7 +21,7 @@ import lemsim  # noqa: F401  (float64)
 from lemsim import frames
 from lemsim.lgc import autopilot as A
 from lemsim.pgns.cdu import angle_to_counts, counts_to_angle
-from lemsim.pgns.imu import euler_dcm, frame_rotation, gimbal_angles_from_dcm
+from lemsim.pgns.imu import euler_dcm, frame_rotation, gimbal_angles_from_dcm, rotation_vector
 from lemsim.pytree import replace
 from lemsim.units import DEG, FT, LBF
 from lemsim.vehicle import dynamics
@@ -386,15 +386,57 @@ def command_step():
 def test_the_mean_attitude_follows_the_command_as_the_limit_cycle_does(command_step):
     """A step of the command: the limit cycle moves with it, so the attitude error's mean over the
     last 20 s is the same at 0 and 0.5° (the values: two runs); its derivative (DAP-9) starts at
-    ∓1 per unit pitch and settles to 0 within a few seconds, as a ω = 1.5 rad/s, ζ = 0.8 loop does
-    (with the relay's own derivative the attitude followed only from pulse to pulse)."""
+    ∓1 per unit pitch and settles to 0 within a second, without overshoot: the sampled loop's
+    design (an integrated lag of 0.20 s in its one-axis model; the gains in lgc/autopilot.py). With
+    the relay's own derivative the attitude followed only from pulse to pulse; with the earlier
+    ω = 1.5 rad/s law it took 6 s (a lag of 1.1 s)."""
     de, (e0, e1) = command_step
     late = slice(N_FRAMES // 2, N_FRAMES)
     shift = np.abs(e1[late].mean(0) - e0[late].mean(0))
     assert shift.max() < 0.1 * (0.5 * DEG), shift / DEG          # the values: the cycle moved with it
-    assert abs(abs(de[0, 1]) - 1.0) < 0.05                         # the first frame: the body has not moved
-    settled = np.abs(de[int(6.0 / DT):, 1])
-    assert settled.max() < 0.05, settled.max()                     # within 6 s, and it stays there
+    assert abs(de[0, 1]) > 0.5                                     # the first frame: the body has barely moved
+    settled = np.abs(de[int(1.0 / DT):, 1])
+    assert settled.max() < 0.01, settled.max()                     # within 1 s, and it stays there
+    assert de[:, 1].max() < 0.05, de[:, 1].max()                   # no overshoot to speak of
+    lag = np.sum(np.abs(de[:, 1])) * DT                            # the step's integrated lag (s)
+    assert lag < 0.25, lag
+
+
+def test_the_derivative_models_error_is_the_body_rotation_from_the_command():
+    """DAP-9 (:func:`body_deviation`): the derivative of the error rotation vector e, taken as the
+    body-axis rotation δφ with exp(−[(e + δe)×]) = exp(−[δφ×]) exp(−[e×]) — against that product
+    formed with the rotation matrices and read back (``frame_rotation``, ``rotation_vector``), from
+    0 to 172°; at 172° the plain δe is δφ turned by about 86°."""
+    rng = np.random.default_rng(19)
+    for ang in (1e-7, 0.3, 2.0, 3.0):
+        axis = rng.normal(size=3)
+        e = jnp.asarray(axis / np.linalg.norm(axis) * ang)
+        de = jnp.asarray(rng.normal(size=3))
+        _, dphi = jax.jvp(A.body_deviation, (e,), (de,))
+        h = 1e-6
+        m = frame_rotation(e + h * de) @ frame_rotation(e).T
+        np.testing.assert_allclose(np.asarray(dphi), np.asarray(rotation_vector(m)) / h, rtol=2e-5, atol=1e-9)
+        if ang == 3.0:
+            d, p_ = np.asarray(de), np.asarray(dphi)
+            perp = lambda v: v - np.dot(v, axis) * axis / np.dot(axis, axis)
+            cos = np.dot(perp(d), perp(p_)) / (np.linalg.norm(perp(d)) * np.linalg.norm(perp(p_)))
+            assert cos < 0.2, cos                                    # turned by ≈ 86°
+
+
+def test_a_slew_at_the_rate_limit_holds_the_rate_in_derivative():
+    """DAP-9: far outside the dead band the phase plane's target rate is the rate limit, whatever
+    the error, so the on-time's derivative has no attitude term: −k_r δė Δt / ᾱ; nearer, on the
+    parabola, both terms."""
+    acc_p, acc_m = 4.0 * DEG, 3.0 * DEG
+    kp, kr, dt = float(DP.tangent_attitude_gain_per_s2), float(DP.tangent_rate_gain_per_s), float(DP.cycle_s)
+    abar = 0.5 * (acc_p + acc_m)
+    for e, slewing in ((30.0 * DEG, True), (0.5 * DEG, False)):
+        v = math.sqrt(2.0 * float(DP.decel_fraction) * acc_p * (e - float(DP.deadband_rad)))
+        assert (v >= float(DP.max_rate_radps)) == slewing
+        (_, _), (dt_, _) = jax.jvp(lambda e_, w_: A.phase_plane(DP, e_, w_, acc_p, acc_m),
+                                   (jnp.asarray(e), jnp.asarray(0.0)), (jnp.asarray(1.0), jnp.asarray(0.5)))
+        want = -((0.0 if slewing else kp) * 1.0 + kr * 0.5) * dt / abar
+        assert float(dt_) == pytest.approx(want, rel=1e-12)
 
 
 @pytest.fixture(scope="module")

@@ -90,18 +90,33 @@ Derivative model (DAP-9; sensitivities only, every value unchanged). A relay hol
 derivative: the switching parabola's slope is 0 inside the dead band and infinite at its edge, a
 cycle that does not fire has on-time 0 whatever its error, and a pulse's derivative is applied
 only on the cycles it fires. What the hold does on average is keep the mean attitude on the
-command (the limit cycle moves with it). Forward-mode sensitivities (``lemsim sensitivity``,
-``lincov``) therefore take as each axis's signed on-time derivative that of a linear controller
-acting every cycle, fired or not, δt = −(k_p δe + k_r δė + δd) Δt / ᾱ (ᾱ the mean of the two
-couples' accelerations, δd the feed-forward's derivative; ``tangent_attitude_gain_per_s2`` k_p
-= 2.25 /s², ``tangent_rate_gain_per_s`` k_r = 2.4 /s: ω = 1.5 rad/s, ζ = 0.8), and a jet that
-does not fire the symmetric derivative of the couples, +½ δt on the + couple's jets and −½ δt on
-the − couple's (the torque of δt either way; the executive's jet chain passes it through zero
-on-time: ``sim/step.py``). :func:`mean_on_time` and :func:`jets_through_zero` say why;
-docs/performance.md gives the measurements against the 400-run Monte Carlo of the dispersed
-descent (footprint σ 34.1 × 34.2 m against 36.0 × 40.0; touchdown tilt 0.010° and horizontal
-speed 0.006 m/s against fits of 0.026° and 0.017 m/s, where a slower hold model gave 0.60° and
-0.45 m/s).
+command (the limit cycle moves with it, within the cycles it takes to fire). Forward-mode
+sensitivities (``lemsim sensitivity``, ``lincov``) therefore take as each axis's signed on-time
+derivative that of a linear controller acting every cycle, fired or not, δt = −(k_p δφ + k_r δė +
+δd) Δt / ᾱ (ᾱ the mean of the two couples' accelerations, δd the feed-forward's derivative), and a
+jet that does not fire the symmetric derivative of the couples, +½ δt on the + couple's jets and
+−½ δt on the − couple's (the torque of δt either way; the executive's jet chain passes it through
+zero on-time: ``sim/step.py``). Three choices make it the hold's (:func:`mean_on_time`,
+:func:`body_deviation`, :func:`jets_through_zero` say why):
+
+- the gains come from the sampled loop, not from runs: k_p = 0.64/Δt², k_r = 1.2/Δt
+  (``tangent_attitude_gain_per_s2`` 64 /s², ``tangent_rate_gain_per_s`` 12 /s at the 0.1-s cycle;
+  ω = 8 rad/s, ζ = 0.75). Per axis the loop is e′ = e + (ė + c u) Δt, ė′ = ė + u, u = −(k_p e +
+  k_r ω̂) Δt with the rate estimate's own dynamics (DAP-6, K_ω, K_α), c the place of the pulse in
+  the cycle (the attitude moves by c u Δt: c = ¾ for a pulse in the first of two 50-ms frames, ¼
+  in the second); these gains give the least lag behind a command step at c = ¾ (an integrated
+  lag of 0.20 s; 0.12 s in the closed loop of tests/test_autopilot.py) among those whose every
+  mode decays at least as fast as the estimator's own (spectral radius ≤ 0.9 per cycle) for every c
+  in (0, 1]. The relay's limit cycle moves with its command at once; the deadbeat law (1/Δt²,
+  1/Δt) lags less at c = 1 but is unstable for c < 0.2 and rings in the closed loop. (Until
+  session 19: ω = 1.5 rad/s, ζ = 0.8 — a lag of 1.1 s that the light ascent stage's relay does
+  not have: its insertion periapsis's derivative was sixteen times the runs'.)
+- the attitude term acts on δφ, the body-axis rotation of the attitude from the command that the
+  error's change stands for (:func:`body_deviation`): through a large slew the rotation vector's
+  change is that rotation turned by up to 90°.
+- in a slew at the rate limit (the phase plane's target rate at ``max_rate_radps``) the relay's
+  target does not depend on the error, so the attitude term is off there and the model holds the
+  rate's derivative, as the relay holds the rate.
 """
 
 from __future__ import annotations
@@ -192,8 +207,8 @@ class DapParams:
     translation_select: Array    # (3, 2, 16) jets whose thrust is along +axis / −axis (body X, Y, Z)
     aps_position_m: Array        # (3,) APS thrust point (body), for the offset-torque feed-forward (DAP-8)
     aps_feedforward: Array       # 1: the predicted APS offset torque is fed forward (DAP-8)
-    tangent_attitude_gain_per_s2: Array  # k_p of the derivative model (DAP-9), 2.25 /s²; changes no value
-    tangent_rate_gain_per_s: Array       # k_r of the derivative model (DAP-9), 2.4 /s; changes no value
+    tangent_attitude_gain_per_s2: Array  # k_p of the derivative model (DAP-9), 0.64/Δt² = 64 /s²; changes no value
+    tangent_rate_gain_per_s: Array       # k_r of the derivative model (DAP-9), 1.2/Δt = 12 /s; changes no value
 
     @classmethod
     def default(cls, propulsion: prop.PropulsionParams | None = None) -> "DapParams":
@@ -203,8 +218,9 @@ class DapParams:
         thrust = float(pp.rcs_thrust_n)
         s_uv, c_uv = jet_selection(pos, dirs, AXES_UV, thrust)
         s_xyz, c_xyz = jet_selection(pos, dirs, AXES_XYZ, thrust)
+        cycle = 0.1
         return cls(
-            cycle_s=_f(0.1), deadband_rad=_f(0.3 * DEG), max_rate_radps=_f(5.0 * DEG),
+            cycle_s=_f(cycle), deadband_rad=_f(0.3 * DEG), max_rate_radps=_f(5.0 * DEG),
             rate_deadband_radps=_f(0.1 * DEG), decel_fraction=_f(0.5),
             min_impulse_s=_f(pp.rcs_min_pulse_s), uv_axes=_f(1.0), four_jet=jnp.zeros(3),
             jet_failed=jnp.zeros(16), enabled=_f(1.0),
@@ -214,7 +230,7 @@ class DapParams:
             rod_step_mps=_f(1.0 * FT), rod_tau_s=_f(1.5), rod_max_rate_mps=_f(30.0 * FT),
             translation_select=_f(np.stack([np.stack([dirs[:, i] > 0.5, dirs[:, i] < -0.5]) for i in range(3)])),
             aps_position_m=_f(pp.aps_position_m), aps_feedforward=_f(1.0),
-            tangent_attitude_gain_per_s2=_f(2.25), tangent_rate_gain_per_s=_f(2.4),
+            tangent_attitude_gain_per_s2=_f(0.64 / cycle ** 2), tangent_rate_gain_per_s=_f(1.2 / cycle),
         )
 
 
@@ -288,7 +304,31 @@ def control_accelerations(p: DapParams, inertia_kgm2, tables=None):
 
 
 @jax.custom_jvp
-def mean_on_time(on_time, error, rate_error, feedforward, acc, attitude_gain, rate_gain, cycle):
+def body_deviation(error):
+    """DAP-9: the attitude error rotation vector e (3,) as a value; as a derivative, the body-axis
+    rotation δφ of the LGC's attitude from the command that the change δe of e stands for,
+    exp(−[(e + δe)×]) = exp(−[δφ×]) exp(−[e×]): δφ = J(e) δe, J(e) = I − (1 − cos θ)/θ² [e×]
+    + (θ − sin θ)/θ³ [e×]² (θ = |e|; SO(3)'s left Jacobian at −e). Small errors: δφ = δe. Through a
+    large slew (the yaw to face-up starts 180° away) δe is δφ turned by up to 90° and lengthened by
+    up to π/2, so a derivative model acting on δe would push the attitude's derivative sideways."""
+    return error
+
+
+@body_deviation.defjvp
+def _body_deviation_jvp(primals, tangents):
+    (e,), (de,) = primals, tangents
+    th2 = jnp.sum(e * e)
+    small = th2 < 1e-8
+    th2s = jnp.where(small, 1.0, th2)
+    th = jnp.sqrt(th2s)
+    a = jnp.where(small, 0.5 - th2 / 24.0, (1.0 - jnp.cos(th)) / th2s)
+    b = jnp.where(small, 1.0 / 6.0 - th2 / 120.0, (th - jnp.sin(th)) / (th2s * th))
+    exd = jnp.cross(e, de)
+    return e, de - a * exd + b * jnp.cross(e, exd)
+
+
+@jax.custom_jvp
+def mean_on_time(on_time, error, rate_error, feedforward, acc, attitude_gain, rate_gain, cycle, tracking=1.0):
     """DAP-9: an axis's signed on-time as a value, with the derivative of a linear controller
     that acts every cycle, δt = −(k_p δe + k_r δė + δd) Δt / ᾱ, in place of the relay's.
 
@@ -299,25 +339,29 @@ def mean_on_time(on_time, error, rate_error, feedforward, acc, attitude_gain, ra
     velocity-nulling loop (M-PD9, 0.5 /s through the attitude) was an underdamped oscillator in the
     derivative and the dispersed descent's linear-covariance touchdown tilt came out 23 times its
     Monte Carlo fit. A limit cycle moves with its command: the mean attitude follows it, as a linear
-    controller's does (k_p = ω², k_r = 2ζω: ω = 1.5 rad/s, ζ = 0.8, a settling of ≈ 3 s; slow
-    enough for the rate estimate's lag, ω Δt = 0.15). ``acc`` ᾱ 0 (no jets about the axis): 0."""
-    del error, rate_error, feedforward, acc, attitude_gain, rate_gain, cycle
+    controller's does; the module docstring gives the gains (the sampled loop's deadbeat law).
+    ``error``: the body-axis deviation from the command along the axis (:func:`body_deviation`);
+    ``tracking`` 0 in a slew at the rate limit, where the relay's target rate does not depend on the
+    error: the attitude term is off and the model holds the rate's derivative. ``acc`` ᾱ 0 (no jets
+    about the axis): 0."""
+    del error, rate_error, feedforward, acc, attitude_gain, rate_gain, cycle, tracking
     return on_time
 
 
 @mean_on_time.defjvp
 def _mean_on_time_jvp(primals, tangents):
-    t, _, _, _, acc, kp, kr, dt = primals
-    _, de, dedot, dd, _, _, _, _ = tangents
+    t, _, _, _, acc, kp, kr, dt, track = primals
+    _, de, dedot, dd, _, _, _, _, _ = tangents
     ok = acc > 0.0
-    return t, jnp.where(ok, -(kp * de + kr * dedot + dd) * dt / jnp.where(ok, acc, 1.0), 0.0)
+    return t, jnp.where(ok, -(kp * track * de + kr * dedot + dd) * dt / jnp.where(ok, acc, 1.0), 0.0)
 
 
-def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0.0):
+def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0.0, deviation=None):
     """DAP-3/4/4a for one axis: (signed on-time, target rate). On-time > 0 fires the + couple;
     none below the rate dead band max(``rate_deadband_radps``, ½ α t_min) (DAP-4a).
     ``feedforward_radps2``: a known angular acceleration about the axis over the next cycle
-    (DAP-8), which the jets cancel on top of the rate change."""
+    (DAP-8), which the jets cancel on top of the rate change. ``deviation``: the axis's
+    :func:`body_deviation` (the derivative model's error, DAP-9; ``e`` when not given)."""
     ex = jnp.abs(e) - p.deadband_rad
     acc_dec = jnp.where(e > 0.0, acc_plus, acc_minus)
     v = jnp.sqrt(2.0 * p.decel_fraction * jnp.maximum(acc_dec, 1e-12) * jnp.maximum(ex, 0.0))
@@ -335,8 +379,10 @@ def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0
     # DAP-4a: a minimum pulse on a rate error under ½ α t_min would overshoot it
     fire = (jnp.abs(dw) > jnp.maximum(p.rate_deadband_radps, 0.5 * acc * p.min_impulse_s)) & (acc > 0.0)
     t = jnp.where(fire, jnp.clip(t, p.min_impulse_s, p.cycle_s), 0.0)
-    t_signed = mean_on_time(jnp.sign(dw) * t, e, edot, d, 0.5 * (acc_plus + acc_minus),
-                            p.tangent_attitude_gain_per_s2, p.tangent_rate_gain_per_s, p.cycle_s)   # DAP-9
+    slewing = (ex > 0.0) & (v >= p.max_rate_radps)
+    t_signed = mean_on_time(jnp.sign(dw) * t, e if deviation is None else deviation, edot, d, 0.5 * (acc_plus + acc_minus),
+                            p.tangent_attitude_gain_per_s2, p.tangent_rate_gain_per_s, p.cycle_s,
+                            jnp.where(slewing, 0.0, 1.0))   # DAP-9
     return t_signed, w_t
 
 
@@ -375,13 +421,14 @@ def dap_update(params: DapParams, state: DapState, attitude_cmd_body_from_m, bod
     axes, select, w, _ = tables
     acc, tau = control_accelerations(p, inertia_est_kgm2, tables)
     e_ax = matvec3(axes, e)
+    e_dev_ax = matvec3(axes, body_deviation(e))                     # DAP-9: derivative only
     edot_ax = matvec3(axes, edot)
     on = p.enabled > 0.5
     tau_ff = aps_offset_torque(p, cg_est_m, aps_thrust_n) * (p.aps_feedforward > 0.5) * on
     d_ax = matvec3(axes, solve3(inertia_est_kgm2, tau_ff))
     t_signed = []
     for a in range(3):
-        t_a, _ = phase_plane(p, e_ax[a], edot_ax[a], acc[a, 0], acc[a, 1], d_ax[a])
+        t_a, _ = phase_plane(p, e_ax[a], edot_ax[a], acc[a, 0], acc[a, 1], d_ax[a], e_dev_ax[a])
         t_signed.append(jnp.where(on, t_a, 0.0))
     t_signed = jnp.stack(t_signed)
     t_plus = jnp.maximum(t_signed, 0.0)
