@@ -339,7 +339,7 @@ def mean_on_time(on_time, error, rate_error, feedforward, acc, attitude_gain, ra
     velocity-nulling loop (M-PD9, 0.5 /s through the attitude) was an underdamped oscillator in the
     derivative and the dispersed descent's linear-covariance touchdown tilt came out 23 times its
     Monte Carlo fit. A limit cycle moves with its command: the mean attitude follows it, as a linear
-    controller's does; the module docstring gives the gains (the sampled loop's deadbeat law).
+    controller's does; the module docstring says where the gains come from (the sampled loop).
     ``error``: the body-axis deviation from the command along the axis (:func:`body_deviation`);
     ``tracking`` 0 in a slew at the rate limit, where the relay's target rate does not depend on the
     error: the attitude term is off and the model holds the rate's derivative. ``acc`` ᾱ 0 (no jets
