@@ -458,9 +458,9 @@ def test_the_hold_derivative_balances_the_offset_torque_and_stays_bounded(thrott
     """The relay hold's derivative (DAP-9) against the torque balance of a limit cycle: the jets'
     mean torque cancels the DPS offset torque (test above), so its derivative along the throttle
     is minus the offset torque's; the attitude rides the dead band's edge whatever the torque, so
-    its derivative stays small. (With the parabola's own slope the tangents grew to 10³⁵ in 40 s;
-    with no attitude derivative, the attitude's grew without bound, 0.27 rad per unit throttle at
-    40 s.)"""
+    its derivative stays small, and on the CDU estimate its mean goes to 0. (With the parabola's own
+    slope the tangents grew to 10³⁵ in 40 s; with no attitude derivative, the attitude's grew
+    without bound, 0.27 rad per unit throttle at 40 s.)"""
     _, (de, _dw, _, dtau_dps, dtau_jets, _) = throttle_tangents[i]
     late = slice(N_FRAMES // 2, N_FRAMES)
     d_dps, d_jets = dtau_dps[late].mean(0), dtau_jets[late].mean(0)
@@ -469,3 +469,11 @@ def test_the_hold_derivative_balances_the_offset_torque_and_stays_bounded(thrott
     # bounded, and no larger in the last 10 s than in the 10 s before
     tail, before = np.abs(de[-200:]).max(), np.abs(de[-400:-200]).max()
     assert tail <= 0.05 and tail <= 1.5 * before, (tail, before)
+    if i == 1:
+        # the relay holds the attitude at the dead band's edge whatever the torque: no steady
+        # attitude derivative, where a PD law alone keeps δα / k_p (δα = I⁻¹ δτ); the model
+        # cancels the rate estimate's disturbance derivative (DAP-6's K_α loop) and has none
+        inertia = np.asarray(M.mass_properties(MASS, *map(jnp.asarray, LOADS), 0.0).inertia_kgm2)
+        pd_error = np.linalg.norm(np.linalg.solve(inertia, d_dps)) / float(DP.tangent_attitude_gain_per_s2)
+        assert pd_error > 1e-5                          # the PD law's error would be measurable
+        assert np.linalg.norm(de[late].mean(0)) <= 0.2 * pd_error, (de[late].mean(0), pd_error)

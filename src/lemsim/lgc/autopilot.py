@@ -96,7 +96,7 @@ derivative that of a linear controller acting every cycle, fired or not, δt = �
 δd) Δt / ᾱ (ᾱ the mean of the two couples' accelerations, δd the feed-forward's derivative), and a
 jet that does not fire the symmetric derivative of the couples, +½ δt on the + couple's jets and
 −½ δt on the − couple's (the torque of δt either way; the executive's jet chain passes it through
-zero on-time: ``sim/step.py``). Three choices make it the hold's (:func:`mean_on_time`,
+zero on-time: ``sim/step.py``). Four choices make it the hold's (:func:`mean_on_time`,
 :func:`body_deviation`, :func:`jets_through_zero` say why):
 
 - the gains come from the sampled loop, not from runs: k_p = 0.64/Δt², k_r = 1.2/Δt
@@ -117,6 +117,10 @@ zero on-time: ``sim/step.py``). Three choices make it the hold's (:func:`mean_on
 - in a slew at the rate limit (the phase plane's target rate at ``max_rate_radps``) the relay's
   target does not depend on the error, so the attitude term is off there and the model holds the
   rate's derivative, as the relay holds the rate.
+- δd includes the derivative of the rate estimate's disturbance (DAP-6): the relay holds the
+  attitude at the dead band's edge whatever the torque, while a PD law alone would keep a steady
+  error δα / k_p under a changed torque (a CG or thrust perturbation); cancelling the estimate's
+  derivative, whose K_α loop converges on the torque's, leaves none.
 """
 
 from __future__ import annotations
@@ -342,8 +346,9 @@ def mean_on_time(on_time, error, rate_error, feedforward, acc, attitude_gain, ra
     controller's does; the module docstring says where the gains come from (the sampled loop).
     ``error``: the body-axis deviation from the command along the axis (:func:`body_deviation`);
     ``tracking`` 0 in a slew at the rate limit, where the relay's target rate does not depend on the
-    error: the attitude term is off and the model holds the rate's derivative. ``acc`` ᾱ 0 (no jets
-    about the axis): 0."""
+    error: the attitude term is off and the model holds the rate's derivative. ``feedforward``: the
+    DAP-8 feed-forward plus the rate estimate's disturbance (only their derivative is used). ``acc``
+    ᾱ 0 (no jets about the axis): 0."""
     del error, rate_error, feedforward, acc, attitude_gain, rate_gain, cycle, tracking
     return on_time
 
@@ -356,12 +361,15 @@ def _mean_on_time_jvp(primals, tangents):
     return t, jnp.where(ok, -(kp * track * de + kr * dedot + dd) * dt / jnp.where(ok, acc, 1.0), 0.0)
 
 
-def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0.0, deviation=None):
+def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0.0, deviation=None,
+                disturbance_radps2=0.0):
     """DAP-3/4/4a for one axis: (signed on-time, target rate). On-time > 0 fires the + couple;
     none below the rate dead band max(``rate_deadband_radps``, ½ α t_min) (DAP-4a).
     ``feedforward_radps2``: a known angular acceleration about the axis over the next cycle
     (DAP-8), which the jets cancel on top of the rate change. ``deviation``: the axis's
-    :func:`body_deviation` (the derivative model's error, DAP-9; ``e`` when not given)."""
+    :func:`body_deviation` (the derivative model's error, DAP-9; ``e`` when not given);
+    ``disturbance_radps2``: the rate estimate's disturbance along the axis (DAP-6), whose derivative
+    the derivative model cancels as the relay's hold does (DAP-9; no value uses it)."""
     ex = jnp.abs(e) - p.deadband_rad
     acc_dec = jnp.where(e > 0.0, acc_plus, acc_minus)
     v = jnp.sqrt(2.0 * p.decel_fraction * jnp.maximum(acc_dec, 1e-12) * jnp.maximum(ex, 0.0))
@@ -380,7 +388,8 @@ def phase_plane(p: DapParams, e, edot, acc_plus, acc_minus, feedforward_radps2=0
     fire = (jnp.abs(dw) > jnp.maximum(p.rate_deadband_radps, 0.5 * acc * p.min_impulse_s)) & (acc > 0.0)
     t = jnp.where(fire, jnp.clip(t, p.min_impulse_s, p.cycle_s), 0.0)
     slewing = (ex > 0.0) & (v >= p.max_rate_radps)
-    t_signed = mean_on_time(jnp.sign(dw) * t, e if deviation is None else deviation, edot, d, 0.5 * (acc_plus + acc_minus),
+    t_signed = mean_on_time(jnp.sign(dw) * t, e if deviation is None else deviation, edot,
+                            d + disturbance_radps2, 0.5 * (acc_plus + acc_minus),
                             p.tangent_attitude_gain_per_s2, p.tangent_rate_gain_per_s, p.cycle_s,
                             jnp.where(slewing, 0.0, 1.0))   # DAP-9
     return t_signed, w_t
@@ -422,13 +431,14 @@ def dap_update(params: DapParams, state: DapState, attitude_cmd_body_from_m, bod
     acc, tau = control_accelerations(p, inertia_est_kgm2, tables)
     e_ax = matvec3(axes, e)
     e_dev_ax = matvec3(axes, body_deviation(e))                     # DAP-9: derivative only
+    dist_ax = matvec3(axes, state.disturbance_radps2)               # DAP-9: derivative only
     edot_ax = matvec3(axes, edot)
     on = p.enabled > 0.5
     tau_ff = aps_offset_torque(p, cg_est_m, aps_thrust_n) * (p.aps_feedforward > 0.5) * on
     d_ax = matvec3(axes, solve3(inertia_est_kgm2, tau_ff))
     t_signed = []
     for a in range(3):
-        t_a, _ = phase_plane(p, e_ax[a], edot_ax[a], acc[a, 0], acc[a, 1], d_ax[a], e_dev_ax[a])
+        t_a, _ = phase_plane(p, e_ax[a], edot_ax[a], acc[a, 0], acc[a, 1], d_ax[a], e_dev_ax[a], dist_ax[a])
         t_signed.append(jnp.where(on, t_a, 0.0))
     t_signed = jnp.stack(t_signed)
     t_plus = jnp.maximum(t_signed, 0.0)
