@@ -4,11 +4,12 @@ One control axis, one DAP cycle Δt per step, the model's linear law acting on t
 (DAP-6) as ``lgc.autopilot`` does, the jets' impulse placed at c in the cycle (the attitude moves by
 c u Δt: c = ¾ for a pulse in the first of two 50-ms frames, ¼ in the second):
 
-    θ′ = θ + (ω + c u) Δt,  ω′ = ω + u,  u = −(k_p θ + k_r ω̂) Δt
+    θ′ = θ + (ω + c u) Δt,  ω′ = ω + u,  u = −(k_p θ + k_r ω̂ + f d̂) Δt
     innovation = (ω + c u) − (ω̂ + ½ u + ½ d̂ Δt)         (the mean measured rate over the cycle)
     ω̂′ = ω̂ + u + d̂ Δt + K_ω innovation,  d̂′ = d̂ + K_α innovation / Δt
 
-Prints, for the chosen gains and the alternatives the docs discuss, the spectral radius per
+(f = 1: the model also cancels the rate estimate's disturbance, as ``lgc.autopilot`` does; the
+gains were chosen with f = 0, the search below). Prints, for the chosen gains and the alternatives the docs discuss, the spectral radius per
 cycle over c and the integrated lag behind a unit step of the command (∑|θ| Δt), and the search
 that picks the gains: the least lag at c = ¾ among the laws whose every mode decays at least as
 fast as ``--radius`` for every c in (0, 1].
@@ -25,9 +26,9 @@ import numpy as np
 from lemsim.lgc.autopilot import DapParams
 
 
-def loop_matrix(kp, kr, c, dt, k_w, k_a):
+def loop_matrix(kp, kr, c, dt, k_w, k_a, f=0.0):
     """The one-axis loop's transition matrix over a cycle, state (θ, ω, ω̂, d̂)."""
-    gain = np.array([-kp * dt, 0.0, -kr * dt, 0.0])            # u as a row on the state
+    gain = np.array([-kp * dt, 0.0, -kr * dt, -f * dt])         # u as a row on the state
     m = np.zeros((4, 4))
     m[0] = np.array([1.0, dt, 0.0, 0.0]) + c * dt * gain
     m[1] = np.array([0.0, 1.0, 0.0, 0.0]) + gain
@@ -37,8 +38,8 @@ def loop_matrix(kp, kr, c, dt, k_w, k_a):
     return m
 
 
-def radius(kp, kr, c, dt, k_w, k_a):
-    return float(np.max(np.abs(np.linalg.eigvals(loop_matrix(kp, kr, c, dt, k_w, k_a)))))
+def radius(kp, kr, c, dt, k_w, k_a, f=0.0):
+    return float(np.max(np.abs(np.linalg.eigvals(loop_matrix(kp, kr, c, dt, k_w, k_a, f)))))
 
 
 def step_lag(kp, kr, c, dt, k_w, k_a, cycles=400):
@@ -73,6 +74,8 @@ def main():
             cells.append(f"{radius(kp, kr, c, dt, k_w, k_a):6.3f}/{lag:6.3f}" if np.isfinite(lag)
                          else f"{radius(kp, kr, c, dt, k_w, k_a):6.3f}/   inf")
         print(f"{name + f' ({kp:g}, {kr:g})':>22s} " + " ".join(cells))
+    cells = [f"{radius(kp0, kr0, c, dt, k_w, k_a, 1.0):6.3f}" for c in cs]
+    print(f"{'default, with d̂':>22s} " + " ".join(f"{x:>13s}" for x in cells) + "  (radius only)")
     grid_c = np.linspace(0.02, 1.0, 50)
     best = None
     for kp in np.arange(20.0, 121.0, 2.0):
