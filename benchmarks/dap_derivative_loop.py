@@ -9,10 +9,11 @@ c u Δt: c = ¾ for a pulse in the first of two 50-ms frames, ¼ in the second):
     ω̂′ = ω̂ + u + d̂ Δt + K_ω innovation,  d̂′ = d̂ + K_α innovation / Δt
 
 (f = 1: the model also cancels the rate estimate's disturbance, as ``lgc.autopilot`` does; the
-gains were chosen with f = 0, the search below). Prints, for the chosen gains and the alternatives the docs discuss, the spectral radius per
-cycle over c and the integrated lag behind a unit step of the command (∑|θ| Δt), and the search
-that picks the gains: the least lag at c = ¾ among the laws whose every mode decays at least as
-fast as ``--radius`` for every c in (0, 1].
+gains were chosen with f = 0, the search below). Prints, for the chosen gains and the
+alternatives the docs discuss, the spectral radius per cycle over c and the integrated lag behind
+a unit step of the command (∑|θ| Δt), and the search that picks the gains: the least lag at
+c = ¾ among the laws whose every mode decays at least as fast as ``--radius`` for every c in
+(0, 1].
 
     python benchmarks/dap_derivative_loop.py [--radius 0.9]
 """
