@@ -318,9 +318,9 @@ def test_aps_tail_off_impulse_is_f_tau():
 ASCENT_STEPS = [("propulsion.aps_exhaust_velocity_mps", 10.0), ("mass.ascent_dry_kg", 20.0),
                 ("propulsion.aps_thrust_n", 100.0)]
 # the loop's own scatter: four runs at ~1e-6 of the steps (session 18: 8.5 m of periapsis, 74 m of
-# apoapsis, 0.025 m/s of radial speed). The apoapsis's derivative follows the runs since the DAP's
-# derivative model (DAP-9) has the sampled loop's gains: with ω = 1.5 rad/s it was −2.5 m per N of
-# APS thrust against the runs' +0.35.
+# apoapsis, 0.025 m/s of radial speed). The apoapsis's derivative is within that of the runs since
+# the DAP's derivative model (DAP-9) has the sampled loop's gains (+0.06 m per N of APS thrust
+# against the 100 runs' fit, +0.35); with ω = 1.5 rad/s it was −2.5.
 ASCENT_SCATTER = {"cutoff_time_s": 0.05, "aps_propellant_left_kg": 0.25, "burn_delta_v_mps": 0.03,
                   "insertion_apoapsis_altitude_m": 74.0}
 

@@ -477,3 +477,31 @@ def test_the_hold_derivative_balances_the_offset_torque_and_stays_bounded(thrott
         pd_error = np.linalg.norm(np.linalg.solve(inertia, d_dps)) / float(DP.tangent_attitude_gain_per_s2)
         assert pd_error > 1e-5                          # the PD law's error would be measurable
         assert np.linalg.norm(de[late].mean(0)) <= 0.2 * pd_error, (de[late].mean(0), pd_error)
+
+
+def test_the_computers_jet_chain_passes_the_models_derivative_at_zero_on_times():
+    """DAP-9 through the LGC (``lgc.computer._dap_cycle``): the jets the computer commands carry the
+    DAP's own on-time derivative (``DapState.jet_on_times_s``) — at a jet that does not fire, the
+    couples' ±½ δt — not half of it, where a translation request of 0 meets the attitude's 0 (a
+    maximum's derivative splits a tie). Pushed along the CDU's X angle in the descent scenario's
+    first DAP cycle."""
+    from lemsim.lgc import computer as lc
+    from lemsim.lgc.hardware import CrewInputs, Discretes, LgcInputs, LrReading
+    from lemsim.sim import scenario as sc
+
+    built = sc.build(sc.load("descent"))
+    p, s = built.params, built.state
+    frame = jnp.asarray(0, s.frame.dtype)
+
+    def through_computer(dx):
+        ang = counts_to_angle(s.imu.cdu_counts) + jnp.stack([0.0, 0.0, dx])
+        inp = LgcInputs(time_s=jnp.asarray(0.0), pipa_counts=s.imu.pipa.counts, cdu_counts=angle_to_counts(ang),
+                        lr=LrReading.none(), crew=CrewInputs.none(), discretes=Discretes.none())
+        ls = lc.lgc_frame(p.lgc, s.lgc, inp, frame, p.dt_s, s.refsmmat)
+        return ls.jets_s, ls.dap.jet_on_times_s
+
+    (jets, dap_jets), (djets, ddap) = jax.jvp(through_computer, (jnp.asarray(0.0),), (jnp.asarray(1.0),))
+    jets, dap_jets, djets, ddap = map(np.asarray, (jets, dap_jets, djets, ddap))
+    quiet = (dap_jets == 0.0) & (jets == 0.0)                       # neither the DAP nor a translation fires
+    assert quiet.sum() >= 4 and np.abs(ddap[quiet]).max() > 1e-4    # and the model moves them
+    np.testing.assert_allclose(djets[quiet], ddap[quiet], rtol=1e-12, atol=0.0)

@@ -625,9 +625,12 @@ def _dap_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, tables):
                                aps_thrust_n=ls.aps_cmd * p.ascent.aps_thrust_n, tables=tables)  # DAP-8
     jets = jets * (1.0 - p.alarms.dap_off_without_attitude * ls.alarms.no_att)   # NO ATT: no attitude jets
     # translation: the jets that push along the controller's axes, on for the whole cycle
-    jets = jnp.maximum(jets, translation_jets(p.dap, inp.crew.ttca) * p.dap.cycle_s)
+    # (the larger on-time; at a tie — both 0 — the attitude's, whose derivative passes zero on-times:
+    # DAP-9. jnp.maximum would halve it there.)
+    tr = translation_jets(p.dap, inp.crew.ttca) * p.dap.cycle_s
+    jets = jnp.where(tr > jets, tr, jets)            # (a NaN on-time stays)
     if p.rendezvous is not None:
-        jets = jnp.maximum(jets, rdv_jets)         # program 3's burn / translation jets
+        jets = jnp.where(rdv_jets > jets, rdv_jets, jets)   # program 3's burn / translation jets (the same)
     # RCS bookkeeping: the jet on-times the DAP itself commands, at the pad-loaded jet flow
     mass = ls.mass_kg - jnp.sum(jets) * p.rcs_flow_kgps
     return replace(ls, dap=ds, jets_s=jets, gimbal_cmd_rad=gim, mass_kg=mass, att_cmd_body_from_m=att_cmd,
