@@ -153,8 +153,9 @@ def ascent_figures(p: SimParams, s: SimState, tel: dict, settle_s: float = CUTOF
     ignition and cut-off-signal times, the burn time between them, and the cut-off state at the
     record of :func:`ascent_records`, the tail-off over: true altitude, inertial horizontal and
     radial speeds, the insertion orbit's apsides (two-body, μ of the truth's point mass, above the
-    reference radius), the Δv of the burn (|F/m| dt from ignition) and the APS propellant left. In mode (a) the intercept time
-    and the miss: the cut-off state propagated on its conic to T_I (Kepler) against the CSM."""
+    reference radius), the Δv of the burn (|F/m| dt from ignition) and the APS propellant left. In
+    mode (a) the intercept time and the miss: the cut-off state propagated on its conic to T_I
+    (Kepler) against the CSM."""
     from lemsim.lgc.kepler import kepler_universal
     from lemsim.vehicle.csm import csm_state_at
 
