@@ -394,7 +394,10 @@ def test_the_mean_attitude_follows_the_command_as_the_limit_cycle_does(command_s
     late = slice(N_FRAMES // 2, N_FRAMES)
     shift = np.abs(e1[late].mean(0) - e0[late].mean(0))
     assert shift.max() < 0.1 * (0.5 * DEG), shift / DEG          # the values: the cycle moved with it
-    assert abs(de[0, 1]) > 0.5                                     # the first frame: the body has barely moved
+    # the first frame: the body has moved by no more than the law's first impulse over half a frame
+    # (k_p e Δt for DT / 2: 0.16 of the step)
+    first_move = float(DP.tangent_attitude_gain_per_s2) * float(DP.cycle_s) * DT / 2.0
+    assert 1.0 - first_move - 0.05 <= abs(de[0, 1]) <= 1.0, de[0, 1]
     settled = np.abs(de[int(1.0 / DT):, 1])
     assert settled.max() < 0.01, settled.max()                     # within 1 s, and it stays there
     assert de[:, 1].max() < 0.05, de[:, 1].max()                   # no overshoot to speak of
