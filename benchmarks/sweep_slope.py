@@ -7,9 +7,11 @@ variable of the scenario in turn) at the dispersions' mean point: the derivative
 (``analysis.sensitivity``) and ``--runs`` single runs evenly over ±``--span`` σ (σ: the
 variable's dispersion); prints, per σ, the derivative and the runs' least-squares slope with its
 standard error, and the residual scatter, for the touchdown time, the miss downrange and the
-propellant left. Prints figures; asserts nothing. Run:
+propellant left (or the ``--figure`` named; ``--table`` prints the sweep). Prints figures;
+asserts nothing. Run:
 
     PYTHONPATH=src .venv/bin/python benchmarks/sweep_slope.py [SCENARIO] [--wrt NAME] [--runs 41] [--span 2]
+        [--figure NAME ...] [--table]
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ def main() -> None:
     ap.add_argument("--wrt", action="append", help="a dispersed variable (repeat for several; default: all)")
     ap.add_argument("--runs", type=int, default=41)
     ap.add_argument("--span", type=float, default=2.0, help="half-width of the sweep, in σ")
+    ap.add_argument("--figure", action="append",
+                    help=f"a figure of analysis.sensitivity.FIGURES (repeat for several; default: {', '.join(FIGURES)})")
+    ap.add_argument("--table", action="store_true", help="also print each run's figures (the sweep itself)")
     args = ap.parse_args()
 
     from lemsim.analysis import derivative_check as dc
@@ -43,14 +48,22 @@ def main() -> None:
     chosen = [v for v in variables if not args.wrt or v.wrt in args.wrt]
     if not chosen:
         raise SystemExit(f"no dispersed variable named {args.wrt}; the scenario has {[v.wrt for v in variables]}")
-    rows = [sens.FIGURES.index(f) for f in FIGURES]
+    figures = tuple(args.figure or FIGURES)
+    unknown = [f for f in figures if f not in sens.FIGURES]
+    if unknown:
+        raise SystemExit(f"--figure: no figure named {unknown}; the figures are {list(sens.FIGURES)}")
+    rows = [sens.FIGURES.index(f) for f in figures]
     for v in chosen:
         w = sens.parse_wrt(v.wrt, at.params, at.state)[0]
         jac = sens.sensitivity(at, v.wrt).jacobian[:, 0]
         moves = np.linspace(-args.span, args.span, args.runs) * v.sigma
         figs = np.array([dc.run_figures(at, *dc.moved(at, w, d))[0] for d in moves])
         print(f"{v.wrt} (σ {v.sigma:g}, {args.runs} runs over ±{args.span:g} σ):")
-        for f, i in zip(FIGURES, rows):
+        if args.table:
+            print("  σ      " + "  ".join(f"{f:>24}" for f in figures))
+            for d, row in zip(moves, figs):
+                print(f"  {d / v.sigma:+.3f} " + "  ".join(f"{row[i]:24.6f}" for i in rows))
+        for f, i in zip(figures, rows):
             y = figs[:, i]
             ok = np.isfinite(y)
             slope, icpt = np.polyfit(moves[ok], y[ok], 1)
