@@ -28,7 +28,8 @@ HERE = Path(__file__).parent
 
 
 def tangent_track(scenario_path: str, wrt: str, records_per_sample: int):
-    """[(t, {channel: (K,) derivative})] every ``records_per_sample`` records until touchdown."""
+    """[(t, {channel: (K,) derivative})] every ``records_per_sample`` records until touchdown (a
+    run that starts on the surface: until it lands again, or its end)."""
     from lemsim.analysis import sensitivity as S
     from lemsim.sim import scenario
     from lemsim.sim.run import stops_of
@@ -46,6 +47,7 @@ def tangent_track(scenario_path: str, wrt: str, records_per_sample: int):
     out = []
     end = int(round(cfg.duration_s / (cfg.frames_per_record * float(p.dt_s))))
     stops = stops_of(cfg)
+    flown = False
     for _ in range(end // records_per_sample):
         (sf, tel), (ts, _), (si, _) = fn(pf, pi, sf, si, stops, tp, ts)
         pos = np.asarray(sf[paths.index("lem.position_m")])
@@ -54,12 +56,19 @@ def tangent_track(scenario_path: str, wrt: str, records_per_sample: int):
         def tan(name, shape=(k,)):
             return np.asarray(ts[carried.index(name)]) if name in carried else np.zeros(shape)
 
+        vel = np.asarray(sf[paths.index("lem.velocity_mps")])
+        dpos = tan("lem.position_m", (k, 3))
+        # δ(v · r̂) = δv · r̂ + v · δr̂, δr̂ = (δr − r̂ (r̂ · δr)) / |r| (the local vertical turns
+        # with the position's tangent: v_h δx_h / r, large at orbital speed)
+        dup = (dpos - np.outer(dpos @ up, up)) / np.linalg.norm(pos)
         out.append((float(np.asarray(tel["time_s"])[-1]),
-                    {"true.altitude_m": tan("lem.position_m", (k, 3)) @ up,
-                     "true.altitude_rate_mps": tan("lem.velocity_mps", (k, 3)) @ up,
+                    {"true.altitude_m": dpos @ up,
+                     "true.altitude_rate_mps": tan("lem.velocity_mps", (k, 3)) @ up + dup @ vel,
                      "lgc.mass_kg": tan("lgc.mass_kg").reshape(k)}))
-        if float(np.asarray(tel["true.landed"])[-1]) > 0.5:
+        landed = float(np.asarray(tel["true.landed"])[-1]) > 0.5
+        if landed and flown:                     # a landing ends the track (an ascent starts landed)
             break
+        flown = flown or not landed
     return [v.name for v in variables], out
 
 
