@@ -325,22 +325,31 @@ ASCENT_SCATTER = {"cutoff_time_s": 0.05, "aps_propellant_left_kg": 0.25, "burn_d
                   "insertion_apoapsis_altitude_m": 74.0}
 
 
-def test_ascent_sensitivity_of_the_cutoff_against_runs_at_plus_minus_a_step(ascent):
+@pytest.fixture(scope="module")
+def ascent_jacobian(ascent):
+    """(built, `lemsim sensitivity` of the ascent w.r.t. ``ASCENT_STEPS``' variables)."""
+    import dataclasses
+
+    from lemsim.analysis import sensitivity as sens
+
+    b0 = ascent[0]
+    built = dataclasses.replace(b0, config=RunConfig(frames_per_record=FPR, records_per_chunk=RPC, duration_s=450.0,
+                                                     stop_on_touchdown=False))
+    return built, sens.sensitivity(built, ",".join(n for n, _ in ASCENT_STEPS))
+
+
+def test_ascent_sensitivity_of_the_cutoff_against_runs_at_plus_minus_a_step(ascent, ascent_jacobian):
     """`lemsim sensitivity ascent`: the whole-run Jacobian of the ascent's cut-off figures
     (forward mode through the closed loop; the LGC's cut-off signal is scheduled at a continuous
     time, N-47/N-51) against central differences of single runs' summaries, for the APS exhaust
     velocity, the ascent stage's dry mass and the APS thrust; the nominal figures are the
     summary's. The cut-off altitude's derivative follows the cut-off record (two-body ḣ × δt_cut):
     less that, it is the runs' slope at a fixed record."""
-    import dataclasses
-
     from lemsim.analysis import sensitivity as sens
     from lemsim.analysis.derivative_check import moved
 
     b0, s0, reason0, tel0 = ascent
-    built = dataclasses.replace(b0, config=RunConfig(frames_per_record=FPR, records_per_chunk=RPC, duration_s=450.0,
-                                                     stop_on_touchdown=False))
-    res = sens.sensitivity(built, ",".join(n for n, _ in ASCENT_STEPS))
+    built, res = ascent_jacobian
     base = summarize("ascent", b0.scenario.epoch_utc, reason0, tel0, b0.params, s0)
     for f in ("cutoff_time_s", "cutoff_altitude_m", "cutoff_horizontal_speed_mps", "cutoff_radial_speed_mps",
               "insertion_apoapsis_altitude_m", "insertion_periapsis_altitude_m", "burn_delta_v_mps",
@@ -365,3 +374,58 @@ def test_ascent_sensitivity_of_the_cutoff_against_runs_at_plus_minus_a_step(asce
                      - vr * res.jacobian[res.figures.index("cutoff_time_s"), j]) * h
             half = 0.5 * (side[1]["cutoff_altitude_m"] - side[0]["cutoff_altitude_m"])
             assert abs(d_alt - half) <= 0.05 * abs(half) + 0.5, (d_alt, half)
+
+
+#: the APS thrust's σ in benchmarks/ascent_dispersed.toml, and the sweep's runs over ±2 σ
+APS_THRUST_SIGMA_N, SWEEP_RUNS = 100.0, 21
+#: |derivative − the runs' mean slope| allowed per σ: four to six of the slope's standard errors
+#: at 21 runs (the loop's scatter about the fit, measured: 0.005 m/s, 1.6 m, 4.9 m). Measured:
+#: derivative +0.012 m/s, −1.8 m, +39 m against the sweep's −0.007, +4.0, +25 (the 100-run Monte
+#: Carlo's fit: +0.004, +0.8, +35); before the hold's and the feed-forward's models −0.067, +24,
+#: +6; with the feed-forward's alone +0.10, −29, +161
+SWEEP_TOL = {"cutoff_radial_speed_mps": 0.03, "insertion_periapsis_altitude_m": 8.0,
+             "insertion_apoapsis_altitude_m": 20.0}
+
+
+def test_the_insertion_orbits_derivative_is_the_runs_mean_slope_across_guidance_cycles(ascent_jacobian):
+    """The cut-off radial speed, insertion periapsis and apoapsis per σ of APS thrust: the
+    derivative against the least-squares slope of 21 single runs over ±2 σ, which move the cut-off
+    over three 2-s guidance cycles. Across them each figure is a sawtooth of one cycle's period —
+    the (T_GO)min hold (N-50) begins at the first cycle with T_GO < 4 s and so lasts 2 to 4 s — and
+    the derivative must give the mean slope, not a tooth's: `lgc.ascent.hold_direction` moves the
+    hold's start with T_GO on average, and the DAP's feed-forward follows the APS's tail-off
+    (DAP-8, `lgc.computer.aps_thrust_model`), without which the cut-off's attitude transient put
+    0.19 m/s per σ into the derivative's radial speed (docs/performance.md, session 20)."""
+    from lemsim.analysis import sensitivity as sens
+    from lemsim.analysis.derivative_check import moved
+
+    built, res = ascent_jacobian
+    w = sens.parse_wrt("propulsion.aps_thrust_n", built.params, built.state)[0]
+    j = [n for n, _ in ASCENT_STEPS].index("propulsion.aps_thrust_n")
+    moves = np.linspace(-2.0, 2.0, SWEEP_RUNS) * APS_THRUST_SIGMA_N
+    rows = []
+    for d in moves:
+        p, s = moved(built, w, d)
+        fs, rs, ts = run(p, s, built.config)
+        rows.append(summarize("ascent", "", rs, ts, p, fs))
+    span = rows[0]["cutoff_time_s"] - rows[-1]["cutoff_time_s"]
+    assert span > 3 * 2.0                          # the sweep crosses three guidance cycles
+    for f, tol in SWEEP_TOL.items():
+        y = np.array([r[f] for r in rows])
+        slope = np.polyfit(moves, y, 1)[0] * APS_THRUST_SIGMA_N
+        d = res.jacobian[res.figures.index(f), j] * APS_THRUST_SIGMA_N
+        assert abs(d - slope) <= tol, (f, d, slope)
+
+
+def test_the_lgcs_aps_thrust_model_is_the_engines_thrust_through_the_tail_off(ascent):
+    """DAP-8's feed-forward assumes the APS thrust of ``lgc.aps_thrust_model``: the LGC's command
+    through the pad's first-order response. With the pad's thrust and tail-off the engine's own,
+    it is the engine's thrust at every record of the ascent (the build-up and the tail-off
+    included), where the command alone is 1.6 kN off in the record after the cut-off."""
+    b, _, _, tel = ascent
+    f_pad = float(b.params.lgc.ascent.aps_thrust_n)
+    engine = np.asarray(tel["aps.thrust_n"])
+    model = np.asarray(tel["lgc.aps_thrust_model"]) * f_pad
+    command = np.asarray(tel["lgc.aps_command"]) * f_pad
+    assert np.max(np.abs(model - engine)) <= 1e-6 * f_pad
+    assert np.max(np.abs(command - engine)) > 0.05 * f_pad          # the tail-off's first record

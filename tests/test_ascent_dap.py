@@ -114,3 +114,27 @@ def test_feedforward_lowers_the_attitude_error_of_the_aps_burn(runs):
     for jets in (jets_ff, jets_no):
         assert np.mean(jets[settle:, 1]) == pytest.approx(-np.mean(tau_aps[settle:, 1]), rel=0.05)
     assert np.max(np.abs(e_ff[settle:, [0, 2]])) <= db          # the other axes stay put
+
+
+def test_the_lgcs_aps_thrust_model_is_a_first_order_response_with_the_pads_tail_off():
+    """DAP-8's assumed APS thrust (``lgc.computer.aps_thrust_model``): the LGC's own command
+    through a first-order response whose time constant is the pad's tail-off impulse over the
+    thrust. Closed forms: a step on from rest averages 1 − (τ/Δt)(1 − e^(−Δt/τ)) over its first
+    frame and reaches 1 − e^(−t/τ); after an off command from full thrust the frame means sum to
+    τ, the impulse (over F) that N-47/N-51's cut-off compensation assumes; τ is the engine's own
+    (``propulsion.aps_response_s``) with the default pad."""
+    from lemsim.lgc.computer import LgcParams, aps_thrust_model
+
+    lp = LgcParams.default()
+    tau = float(lp.ascent.aps_tail_off_impulse_ns) / float(lp.ascent.aps_thrust_n)
+    assert tau == pytest.approx(float(PP.aps_response_s), rel=1e-12)
+    mean, level = aps_thrust_model(lp, jnp.asarray(0.0), jnp.asarray(1.0), DT)
+    assert float(mean) == pytest.approx(1.0 - tau / DT * (1.0 - np.exp(-DT / tau)), rel=1e-12)
+    for _ in range(9):
+        _, level = aps_thrust_model(lp, level, jnp.asarray(1.0), DT)
+    assert float(level) == pytest.approx(1.0 - np.exp(-10 * DT / tau), rel=1e-12)
+    level, impulse = jnp.asarray(1.0), 0.0
+    for _ in range(400):
+        mean, level = aps_thrust_model(lp, level, jnp.asarray(0.0), DT)
+        impulse += float(mean) * DT
+    assert impulse == pytest.approx(tau, rel=1e-9)

@@ -132,9 +132,12 @@ def summarize(scenario_name: str, epoch_utc: str, reason: str, tel: dict, p: Sim
 
 
 
-#: the ascent's cut-off record: the first ``CUTOFF_SETTLE_S`` (five APS tail-off time constants)
-#: after the LGC's cut-off signal, when the tail-off is over
-CUTOFF_SETTLE_S = 1.0
+#: the ascent's cut-off record: the first ``CUTOFF_SETTLE_S`` (fifteen APS tail-off time
+#: constants) after the LGC's cut-off signal, when the tail-off is over — in the derivative too:
+#: 1 s (five) left 0.7 % of the thrust, whose remaining impulse F(t_k) τ moves with the cut-off
+#: (its derivative F(t_k) δt_cut, 45 m of insertion apoapsis per σ of APS thrust in
+#: benchmarks/ascent_dispersed.toml) while the runs' record moves with it on average
+CUTOFF_SETTLE_S = 3.0
 
 
 def ascent_records(t, ignition_time_s: float, cutoff_time_s: float,

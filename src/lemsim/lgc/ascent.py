@@ -41,7 +41,7 @@ from jax import lax
 
 from lemsim.lgc.ascent_prelaunch import PrelaunchParams, PrelaunchResult, empty_result
 from lemsim.lgc.descent import DPS_FTP_THRUST_N, _unit, guidance_coefficients  # NaN-safe unit
-from lemsim.numerics import dot3, matvec3, ordered_sum, safe_norm
+from lemsim.numerics import dot3, matvec3, ordered_sum, safe_norm, value_with_derivative
 from lemsim.pytree import pytree_dataclass, replace, tree_where
 
 Array = jnp.ndarray
@@ -509,18 +509,38 @@ def ascent_guidance(p: AscentParams, st: AscentState, r, v, gravity_fn, mu, site
     u_steer = _unit(lvlh_to_platform(b, a_lvlh))
     rising = t_s < st.rise_end_s - 1e-9
     hold = (tgo < p.tgo_min_s) | (st.phase == ASC_TGO_HOLD)
-    # (T_GO)min hold: the thrust direction frozen along the V̄_G of the cycle the hold began
-    entering = hold & (st.phase != ASC_TGO_HOLD)
-    u = jnp.where(rising, _unit(r), jnp.where(entering, _unit(vg), jnp.where(hold, st.u_cmd, u_steer)))
-    phase = jnp.where(rising, ASC_VERTICAL_RISE, jnp.where(hold, ASC_TGO_HOLD, ASC_STEERING))
-    # N-47, N-51: schedule the engine-off signal T_E early
+    # N-47, N-51: the engine-off signal is scheduled T_E early
     dv_tail = jnp.where(st.engine == ENGINE_APS, p.aps_tail_off_impulse_ns, p.dps_tail_off_impulse_ns) / mass_kg
     t_e = tail_off_time(dv_tail, a_t)
+    # (T_GO)min hold: the thrust direction frozen along the V̄_G of the cycle the hold began
+    entering = hold & (st.phase != ASC_TGO_HOLD)
+    u_hold = hold_direction(_unit(vg), _unit(st.vg_mps), st.u_cmd, tgo, t_e, dt_cycle)
+    u = jnp.where(rising, _unit(r), jnp.where(entering, u_hold, jnp.where(hold, st.u_cmd, u_steer)))
+    phase = jnp.where(rising, ASC_VERTICAL_RISE, jnp.where(hold, ASC_TGO_HOLD, ASC_STEERING))
     due = (tgo - t_e < dt_cycle - 1e-9) & ~rising & ~jnp.isfinite(st.cutoff_time_s)
     cutoff = jnp.where(due, t_s + jnp.maximum(tgo - t_e, 0.0), st.cutoff_time_s)
     new = replace(st, phase=phase, tgo_s=tgo, vg_mps=vg, u_cmd=u, burnout_m=r_bo, required_velocity_mps=v_req,
                   cutoff_time_s=cutoff, tail_off_s=t_e, ve_mps=ve, tau_s=tau, fit_ok=fit_use, lambert_valid=valid)
     return tree_where(active, new, st)
+
+
+def hold_direction(u_vg, u_vg_prev, u_steer_prev, tgo, t_e, dt_cycle):
+    """The (T_GO)min hold's frozen thrust direction (N-50): ``u_vg``, the unit V̄_G of the cycle the
+    hold begins, in value. Its derivative is the mean over where the 2-s cycle falls (DAP-9's
+    kind: a derivative model, the values bit for bit): the hold begins at the first cycle with
+    T_GO < (T_GO)min, so a run whose T_GO is δT_GO shorter holds from the same cycle for δT_GO
+    less (the pathwise derivative) but on average begins δT_GO earlier and holds as long. Begun
+    one cycle earlier, the hold would have frozen û_{k−1} (``u_vg_prev``, the previous cycle's
+    V̄_G) from t − Δt instead of flying that cycle's steering ``u_steer_prev`` there, and held it
+    instead of û_k: a velocity at cut-off a [Δt (û_{k−1} − u_steer) + (T_GO − T_E)(û_{k−1} − û_k)]
+    apart. A run δT_GO shorter does that with probability −δT_GO/Δt; the held direction's tangent
+    carries it spread over the hold, δT_GO [(û_k − û_{k−1})/Δt − (û_{k−1} − u_steer)/(T_GO − T_E)].
+    Tested against a one-variable sweep of the ascent (tests/test_ascent_closed_loop.py)."""
+    sg = lax.stop_gradient
+    t_hold = jnp.maximum(tgo - t_e, 0.5)
+    slope = (u_vg - u_vg_prev) / dt_cycle - (u_vg_prev - u_steer_prev) / t_hold
+    slope = jnp.where(jnp.isfinite(slope), slope, 0.0)
+    return value_with_derivative(u_vg, u_vg + sg(slope) * (tgo - sg(tgo)))
 
 
 def ascent_fit_sample(st: AscentState, t_s, dv_sensed_mps, dt_cycle, engine_on, settle_s=10.0) -> AscentState:

@@ -71,7 +71,11 @@ APS offset torque feed-forward (DAP-8). The ascent stage has no gimbal: the APS 
 fixed along body X through ``aps_position_m``, and the ascent stage's CG sits off it (its
 structure, the APS tanks and crew are not on the X axis), so the APS applies a steady torque
 τ_APS = (r_APS − r_CG) × F x̂ that the jets alone must hold. The DAP predicts it from its own
-data — the pad-loaded APS thrust while it commands the APS and its CG estimate — and feeds the
+data — the pad-loaded APS thrust through the engine's build-up and tail-off as it commands the
+APS (``lgc.computer.aps_thrust_model``: a first-order response whose time constant is the pad's
+tail-off impulse over the thrust, the F·τ that N-47/N-51's cut-off compensation assumes; a
+feed-forward of the bare on/off command left the tail-off's torque, 1.8 kN m for 0.2 s, to the
+relay, a 0.8 °/s pitch transient at every cut-off) and its CG estimate — and feeds the
 angular acceleration it causes along each control axis, d = (I⁻¹ τ_APS) · a, forward into the
 phase plane: the jets make the rate change Δω − ½(1 + ρ) d Δt_cycle instead of Δω (ρ = |d|/α,
 the fraction of the cycle the opposing couple needs; the ½(1 − ρ) part centres the saw-tooth of

@@ -253,6 +253,8 @@ class LgcState:
     doi: di.DoiState
     ascent: asc_g.AscentState      # the ascent program (sheet N)
     aps_cmd: Array                 # 0/1: the LGC commands the APS on (ascent program)
+    aps_level: Array               # the APS thrust fraction the LGC assumes after the last command (DAP-8)
+    aps_mean: Array                # ... and its mean over the present frame, for the DAP's feed-forward
     stage_cmd: Array               # 0/1: the LGC has fired the staging (lift-off, ABORT STAGE)
     attitude_hold: Array           # 0/1: the crew's attitude hold was in at the last DAP cycle
     alarms: al.AlarmState          # program alarms and lamps (lgc/alarms.py)
@@ -302,8 +304,8 @@ def lgc_initial(p: LgcParams, position_m, velocity_mps, body_from_m, pipa_counts
                     inertia_kgm2=inertia, altitude_m=disp.altitude_m, altitude_rate_mps=disp.altitude_rate_mps,
                     lpd_angle_rad=z, lpd_azimuth_rad=z, tgo_s=z, delta_h_m=z, lr_altitude_m=z, lr_altitude_good=z,
                     lr_velocity_good=z, w_h=z, w_v=z, doi=di.doi_initial(_f(body_from_m)[0]),
-                    ascent=asc_g.ascent_initial(_f(body_from_m)[0]), aps_cmd=z, stage_cmd=z, attitude_hold=z,
-                    alarms=al.AlarmState.initial(), program=_f(p.program))
+                    ascent=asc_g.ascent_initial(_f(body_from_m)[0]), aps_cmd=z, aps_level=z, aps_mean=z, stage_cmd=z,
+                    attitude_hold=z, alarms=al.AlarmState.initial(), program=_f(p.program))
 
 
 def pdi_central_angle(position_g):
@@ -585,7 +587,13 @@ def _ascent_frame(p: LgcParams, ls: LgcState, inp: LgcInputs, dt) -> LgcState:
     asc, on = asc_g.ascent_cutoff(ls.ascent, inp.time_s, dt)
     aps = on * (asc.engine == asc_g.ENGINE_APS)
     dps = (on > 0.5).astype(jnp.float64) * (asc.engine == asc_g.ENGINE_DPS)
-    return replace(ls, ascent=asc, aps_cmd=aps, engine_on=dps, throttle_cmd=jnp.where(dps > 0.5, ls.throttle_cmd, 0.0))
+    # DAP-8's assumed thrust after this frame's command (with program 3 loaded, after its own:
+    # lgc_after_cycle). Only here, in the ascent's branch: a descent that never starts the APS
+    # pays nothing per frame
+    mean, level = (ls.aps_mean, ls.aps_level) if p.rendezvous is not None else aps_thrust_model(p, ls.aps_level,
+                                                                                                 aps, dt)
+    return replace(ls, ascent=asc, aps_cmd=aps, aps_level=level, aps_mean=mean, engine_on=dps,
+                   throttle_cmd=jnp.where(dps > 0.5, ls.throttle_cmd, 0.0))
 
 
 def _doi_frame(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, do_lgc, dt):
@@ -622,7 +630,7 @@ def _dap_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, tables):
     att_cmd = jnp.where(hold, frame_rotation(inp.crew.aca_rate_radps * p.dap.cycle_s) @ base,
                         ls.att_cmd_body_from_m)
     ds, jets, gim = dap_update(p.dap, ds, att_cmd, g_est, w, ls.inertia_kgm2, ls.cg_m,
-                               aps_thrust_n=ls.aps_cmd * p.ascent.aps_thrust_n, tables=tables)  # DAP-8
+                               aps_thrust_n=ls.aps_mean * p.ascent.aps_thrust_n, tables=tables)  # DAP-8
     jets = jets * (1.0 - p.alarms.dap_off_without_attitude * ls.alarms.no_att)   # NO ATT: no attitude jets
     # translation: the jets that push along the controller's axes, on for the whole cycle
     # (the larger on-time; at a tie — both 0 — the attitude's, whose derivative passes zero on-times:
@@ -684,11 +692,26 @@ def lgc_after_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, frame, dt, refsm
     ls = replace(ls, alarms=alarms)
     ls = replace(ls, jets_s=jnp.zeros(16))
     tables = jet_tables(p.dap)       # parameters only: outside the conditional, out of the loop
+    if p.rendezvous is not None:                 # the feed-forward's thrust of this frame (below)
+        ls = replace(ls, aps_mean=aps_thrust_model(p, ls.aps_level, ls.aps_cmd, dt)[0])
     ls = jax.lax.cond(do_dap, lambda x: _dap_cycle(p, x, inp, refsmmat, tables), lambda x: x, ls)
     if p.rendezvous is not None:                 # program 3 holds the APS once it runs
         rs = ls.rendezvous
         ls = replace(ls, aps_cmd=jnp.where(on & (rs.stage > rdv.STAGE_OFF), rs.aps_on, ls.aps_cmd))
+        # DAP-8's assumed thrust after the frame's final command (the ascent program's too: with
+        # program 3 loaded the ascent branch leaves it to here)
+        ls = replace(ls, aps_level=aps_thrust_model(p, ls.aps_level, ls.aps_cmd, dt)[1])
     return ls
+
+
+def aps_thrust_model(p: LgcParams, level, command, dt):
+    """DAP-8's APS thrust as the LGC assumes it: its own command through a first-order response
+    whose time constant is the pad's tail-off impulse over the rated thrust (the F·τ tail-off the
+    cut-off compensation, N-47/N-51, assumes). Returns (the frame's mean fraction, the fraction at
+    its end) for ``level`` at the frame's start and the frame's ``command``."""
+    tau = p.ascent.aps_tail_off_impulse_ns / p.ascent.aps_thrust_n
+    decay = jnp.exp(-dt / tau)
+    return command + (level - command) * (1.0 - decay) * tau / dt, command + (level - command) * decay
 
 
 def lgc_channels(ls: LgcState) -> dict:
@@ -738,6 +761,7 @@ def ascent_channels(a: asc_g.AscentState, ls: LgcState) -> dict:
         "lgc.ascent_tail_off_s": a.tail_off_s,
         "lgc.ascent_lambert_valid": a.lambert_valid,
         "lgc.aps_command": ls.aps_cmd,
+        "lgc.aps_thrust_model": ls.aps_level,
         "lgc.stage_command": ls.stage_cmd,
     }
 
@@ -754,6 +778,9 @@ ASCENT_CHANNELS: list[tuple[str, str, str, str]] = [
     ("lgc.ascent_tail_off_s", "s", "-", "Tail-off compensation time T_E = ΔV_tail/A_T (N-47, N-51)."),
     ("lgc.ascent_lambert_valid", "1", "-", "Mode (a): 1 when the last cycle's Lambert to the CSM at T_I was valid."),
     ("lgc.aps_command", "1", "-", "1 while the LGC commands the ascent engine on."),
+    ("lgc.aps_thrust_model", "1", "-", "APS thrust (fraction of the pad's rating) the DAP's offset-torque feed-forward "
+                                       "assumes (DAP-8): the LGC's command through its first-order response, τ = the "
+                                       "pad's tail-off impulse over the thrust."),
     ("lgc.stage_command", "1", "-", "1 once the LGC has fired the staging (lift-off or ABORT STAGE)."),
 ]
 
