@@ -319,8 +319,9 @@ ASCENT_STEPS = [("propulsion.aps_exhaust_velocity_mps", 10.0), ("mass.ascent_dry
                 ("propulsion.aps_thrust_n", 100.0)]
 # the loop's own scatter: four runs at ~1e-6 of the steps (session 18: 8.5 m of periapsis, 74 m of
 # apoapsis, 0.025 m/s of radial speed). The apoapsis's derivative is within that of the runs since
-# the DAP's derivative model (DAP-9) has the sampled loop's gains (+0.06 m per N of APS thrust
-# against the 100 runs' fit, +0.35); with ω = 1.5 rad/s it was −2.5.
+# the DAP's derivative model (DAP-9) has the sampled loop's gains; its mean slope across guidance
+# cycles is the next test's (+0.40 m per N of APS thrust against the 100 runs' fit, +0.35; +0.06
+# before the hold's and the feed-forward's models, −2.5 with ω = 1.5 rad/s).
 ASCENT_SCATTER = {"cutoff_time_s": 0.05, "aps_propellant_left_kg": 0.25, "burn_delta_v_mps": 0.03,
                   "insertion_apoapsis_altitude_m": 74.0}
 
