@@ -1,0 +1,115 @@
+"""Where along a run a derivative leaves the runs' mean slope, without a Monte Carlo: per record,
+the whole-run jvp (``lemsim sensitivity``'s) of the true altitude and altitude rate — and, where
+the run has a CSM, the LEM–CSM range and range rate — against the least-squares slope of
+``--runs`` single runs with one dispersed variable moved evenly over ±``--span`` σ, per σ.
+
+    PYTHONPATH=src python benchmarks/sweep_track.py SCENARIO --wrt PATH [--runs 11] [--span 2]
+           [--from T] [--every K]
+
+A span of a few σ averages over the closed loop's switches (a guidance cycle's tooth, a gate
+crossed one cycle later); a span of ±0.05 σ gives the slope inside one tooth. The derived
+quantities' tangents include the turn of the local vertical (v · δr̂) and of the line of sight.
+The first record where the two columns part is where a derivative model stops describing the
+loop (docs/performance.md, session 20). Prints figures; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+
+def quantities(r, v, rc=None, vc=None):
+    """(altitude radius, radial speed[, range, range rate]) of position r, velocity v (and the
+    CSM's rc, vc), all M axes."""
+    rn = np.linalg.norm(r)
+    out = [rn, v @ r / rn]
+    if rc is not None:
+        rho, rd = rc - r, vc - v
+        rng = np.linalg.norm(rho)
+        out += [rng, rd @ rho / rng]
+    return np.array(out)
+
+
+def tangents(r, v, dr, dv, rc=None, vc=None, eps=1e-3):
+    """The jvp of :func:`quantities` along (dr, dv), the CSM's state fixed (central difference
+    of a smooth function at a relative step far above rounding)."""
+    return (quantities(r + eps * dr, v + eps * dv, rc, vc) - quantities(r - eps * dr, v - eps * dv, rc, vc)) / (2 * eps)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("scenario")
+    ap.add_argument("--wrt", required=True, help="one dispersed variable, as lemsim sensitivity spells it")
+    ap.add_argument("--runs", type=int, default=11)
+    ap.add_argument("--span", type=float, default=2.0, help="half-width of the sweep, in σ")
+    ap.add_argument("--from", dest="t_from", type=float, default=0.0, help="print records from this time on")
+    ap.add_argument("--every", type=int, default=10, help="records per printed sample")
+    a = ap.parse_args()
+
+    from lemsim.analysis import derivative_check as dc
+    from lemsim.analysis import lincov
+    from lemsim.analysis import sensitivity as S
+    from lemsim.sim import dispersions as disp
+    from lemsim.sim import scenario
+    from lemsim.sim.run import run, stops_of
+
+    built = scenario.build(scenario.load(a.scenario))
+    variables, _ = lincov.variables(disp.plan(built))
+    chosen = [x for x in variables if x.wrt == a.wrt]
+    if not chosen:
+        raise SystemExit(f"--wrt: no dispersed variable {a.wrt!r}; the scenario has {[x.wrt for x in variables]}")
+    sigma = chosen[0].sigma
+    at = lincov.at_mean(built, variables)
+    p, s, cfg = at.params, at.state, at.config
+    var = S.parse_wrt(a.wrt, p, s)
+    pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff = S.tangent_sets(p, s, var)
+    tp = S._pick(S._tangents(p, var, "params"), p_diff)
+    ts = S._pick(S._tangents(s, var, "state"), s_diff)
+    fn = S._jvp_chunk_fn(cfg.frames_per_record, a.every, p_def, p_mask, s_def, s_mask, p_diff, s_diff)
+    paths = S._float_paths(s)
+    carried = [q for q, d in zip(paths, s_diff) if d]
+    record_s = cfg.frames_per_record * float(p.dt_s)
+
+    def tan(name):
+        return np.asarray(ts[carried.index(name)]).reshape(3) if name in carried else np.zeros(3)
+
+    def vec(tel, q, u, k):
+        return np.array([tel[f"{q}_{x}_{u}"][k] for x in "xyz"])
+
+    track = {}
+    has_csm = False
+    stops = stops_of(cfg)
+    for _ in range(int(round(cfg.duration_s / record_s)) // a.every):
+        (sf, tel), (ts, _), (si, _) = fn(pf, pi, sf, si, stops, tp, ts)
+        t = round(float(np.asarray(tel["time_s"])[-1]), 6)
+        if t < a.t_from - 1e-9:
+            continue
+        r, v = (np.asarray(sf[paths.index(q)]) for q in ("lem.position_m", "lem.velocity_mps"))
+        has_csm = "csm.position_x_m" in tel
+        csm = (vec(tel, "csm.position", "m", -1), vec(tel, "csm.velocity", "mps", -1)) if has_csm else ()
+        track[t] = (quantities(r, v, *csm), tangents(r, v, tan("lem.position_m"), tan("lem.velocity_mps"), *csm))
+    moves = np.linspace(-a.span, a.span, a.runs) * sigma
+    rows = []
+    for d in moves:
+        pp, ss = dc.moved(at, var[0], d)
+        _, _, tel = run(pp, ss, cfg)
+        tt = np.asarray(tel["time_s"])
+        row = {}
+        for t in track:
+            k = int(np.argmin(np.abs(tt - t)))
+            csm = (vec(tel, "csm.position", "m", k), vec(tel, "csm.velocity", "mps", k)) if has_csm else ()
+            row[t] = quantities(vec(tel, "true.position", "m", k), vec(tel, "true.velocity", "mps", k), *csm)
+        rows.append(row)
+    names = ["radius (m)", "radial speed (m/s)"] + (["range (m)", "range rate (m/s)"] if has_csm else [])
+    print(f"per σ ({sigma:g}) of {a.wrt}, {a.runs} runs over ±{a.span:g} σ: runs' slope / derivative")
+    print("t (s) | " + " | ".join(names))
+    for t in sorted(track):
+        y = np.array([row[t] for row in rows])
+        slope = np.polyfit(moves, y, 1)[0] * sigma
+        print(f"{t:8.1f} | " + " | ".join(f"{sl:+.4g} / {jv * sigma:+.4g}" for sl, jv in zip(slope, track[t][1])))
+
+
+if __name__ == "__main__":
+    main()
