@@ -37,34 +37,22 @@ def tangent_track(scenario_path: str, wrt: str, records_per_sample: int):
     built = scenario.build(scenario.load(scenario_path))
     p, s, cfg = built.params, built.state, built.config
     variables = S.parse_wrt(wrt, p, s)
-    pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff = S.tangent_sets(p, s, variables)
-    tp = S._pick(S._tangents(p, variables, "params"), p_diff)
-    ts = S._pick(S._tangents(s, variables, "state"), s_diff)
-    fn = S._jvp_chunk_fn(cfg.frames_per_record, records_per_sample, p_def, p_mask, s_def, s_mask, p_diff, s_diff)
-    paths = S._float_paths(s)
-    carried = [path for path, d in zip(paths, s_diff) if d]
-    k = len(variables)
+    tr = S.TangentRun.start(p, s, variables, cfg.frames_per_record, records_per_sample, stops_of(cfg))
     out = []
     end = int(round(cfg.duration_s / (cfg.frames_per_record * float(p.dt_s))))
-    stops = stops_of(cfg)
     flown = False
     for _ in range(end // records_per_sample):
-        (sf, tel), (ts, _), (si, _) = fn(pf, pi, sf, si, stops, tp, ts)
-        pos = np.asarray(sf[paths.index("lem.position_m")])
+        tel, _, _ = tr.step()
+        pos, vel = tr.value("lem.position_m"), tr.value("lem.velocity_mps")
         up = pos / np.linalg.norm(pos)
-
-        def tan(name, shape=(k,)):
-            return np.asarray(ts[carried.index(name)]) if name in carried else np.zeros(shape)
-
-        vel = np.asarray(sf[paths.index("lem.velocity_mps")])
-        dpos = tan("lem.position_m", (k, 3))
+        dpos = tr.tangent("lem.position_m")
         # δ(v · r̂) = δv · r̂ + v · δr̂, δr̂ = (δr − r̂ (r̂ · δr)) / |r| (the local vertical turns
         # with the position's tangent: v_h δx_h / r, large at orbital speed)
         dup = (dpos - np.outer(dpos @ up, up)) / np.linalg.norm(pos)
         out.append((float(np.asarray(tel["time_s"])[-1]),
                     {"true.altitude_m": dpos @ up,
-                     "true.altitude_rate_mps": tan("lem.velocity_mps", (k, 3)) @ up + dup @ vel,
-                     "lgc.mass_kg": tan("lgc.mass_kg").reshape(k)}))
+                     "true.altitude_rate_mps": tr.tangent("lem.velocity_mps") @ up + dup @ vel,
+                     "lgc.mass_kg": tr.tangent("lgc.mass_kg").reshape(len(variables))}))
         landed = float(np.asarray(tel["true.landed"])[-1]) > 0.5
         if landed and flown:                     # a landing ends the track (an ascent starts landed)
             break

@@ -64,32 +64,24 @@ def main() -> None:
     at = lincov.at_mean(built, variables)
     p, s, cfg = at.params, at.state, at.config
     var = S.parse_wrt(a.wrt, p, s)
-    pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff = S.tangent_sets(p, s, var)
-    tp = S._pick(S._tangents(p, var, "params"), p_diff)
-    ts = S._pick(S._tangents(s, var, "state"), s_diff)
-    fn = S._jvp_chunk_fn(cfg.frames_per_record, a.every, p_def, p_mask, s_def, s_mask, p_diff, s_diff)
-    paths = S._float_paths(s)
-    carried = [q for q, d in zip(paths, s_diff) if d]
+    tr = S.TangentRun.start(p, s, var, cfg.frames_per_record, a.every, stops_of(cfg))
     record_s = cfg.frames_per_record * float(p.dt_s)
-
-    def tan(name):
-        return np.asarray(ts[carried.index(name)]).reshape(3) if name in carried else np.zeros(3)
 
     def vec(tel, q, u, k):
         return np.array([tel[f"{q}_{x}_{u}"][k] for x in "xyz"])
 
     track = {}
     has_csm = False
-    stops = stops_of(cfg)
     for _ in range(int(round(cfg.duration_s / record_s)) // a.every):
-        (sf, tel), (ts, _), (si, _) = fn(pf, pi, sf, si, stops, tp, ts)
+        tel, _, _ = tr.step()
         t = round(float(np.asarray(tel["time_s"])[-1]), 6)
         if t < a.t_from - 1e-9:
             continue
-        r, v = (np.asarray(sf[paths.index(q)]) for q in ("lem.position_m", "lem.velocity_mps"))
+        r, v = tr.value("lem.position_m"), tr.value("lem.velocity_mps")
         has_csm = "csm.position_x_m" in tel
         csm = (vec(tel, "csm.position", "m", -1), vec(tel, "csm.velocity", "mps", -1)) if has_csm else ()
-        track[t] = (quantities(r, v, *csm), tangents(r, v, tan("lem.position_m"), tan("lem.velocity_mps"), *csm))
+        track[t] = (quantities(r, v, *csm),
+                    tangents(r, v, tr.tangent("lem.position_m")[0], tr.tangent("lem.velocity_mps")[0], *csm))
     moves = np.linspace(-a.span, a.span, a.runs) * sigma
     rows = []
     for d in moves:

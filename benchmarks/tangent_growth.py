@@ -37,14 +37,11 @@ def main() -> None:
     built = scenario.build(scenario.load(a.scenario))
     p, s, cfg = built.params, built.state, built.config
     wrt = S.parse_wrt(a.wrt, p, s)
-    pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff = S.tangent_sets(p, s, wrt)
-    tp = S._pick(S._tangents(p, wrt, "params"), p_diff)
-    ts = S._pick(S._tangents(s, wrt, "state"), s_diff)
-    fn = S._jvp_chunk_fn(cfg.frames_per_record, a.records_per_chunk, p_def, p_mask, s_def, s_mask, p_diff, s_diff)
-    names = [path for path, d in zip(S._float_paths(s), s_diff) if d]
-    stops = stops_of(cfg)
+    tr = S.TangentRun.start(p, s, wrt, cfg.frames_per_record, a.records_per_chunk, stops_of(cfg))
+    names = tr.carried
     for _ in range(a.chunks):
-        (sf, tel), (ts, tel_tan), (si, _) = fn(pf, pi, sf, si, stops, tp, ts)
+        tel, tel_tan, _ = tr.step()
+        ts = tr.ts
         mags = [float(np.max(np.abs(np.asarray(x)))) if np.asarray(x).size else 0.0 for x in ts]
         order = np.argsort(mags)[::-1][:a.top]
         landed = float(np.asarray(tel["true.landed"])[-1]) > 0.5

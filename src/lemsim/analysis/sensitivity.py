@@ -295,6 +295,61 @@ def tangent_sets(p, s, wrt: list[Wrt]):
     return pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff
 
 
+@dataclasses.dataclass
+class TangentRun:
+    """A run pushed forward along the variables ``wrt`` one chunk of ``records_per_chunk``
+    records at a time: the values and their tangents together (forward mode), what
+    :func:`sensitivity` steps — and what scripts that look inside the run step too
+    (benchmarks/lincov_track.py, tangent_growth.py, sweep_track.py). ``sf``/``si`` are the
+    state's float and integer leaves, ``ts`` the carried float leaves' tangents (K, …)."""
+
+    wrt: list
+    pf: list
+    pi: list
+    p_def: object
+    p_mask: tuple
+    sf: list
+    si: list
+    s_def: object
+    s_mask: tuple
+    p_diff: tuple
+    s_diff: tuple
+    tp: list
+    ts: list
+    stops: object
+    chunk: object
+    paths: list                  # the state's float leaves' dotted paths, in ``sf``'s order
+
+    @classmethod
+    def start(cls, p, s, wrt: list[Wrt], frames_per_record: int, records_per_chunk: int, stops) -> TangentRun:
+        pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff = tangent_sets(p, s, wrt)
+        tp = _pick(_tangents(p, wrt, "params"), p_diff)
+        ts = _pick(_tangents(s, wrt, "state"), s_diff)
+        chunk = _jvp_chunk_fn(frames_per_record, records_per_chunk, p_def, p_mask, s_def, s_mask, p_diff, s_diff)
+        return cls(wrt, pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff, tp, ts, stops, chunk,
+                   _float_paths(s))
+
+    def step(self):
+        """One chunk: (float telemetry, its tangents, integer telemetry with the end codes)."""
+        (self.sf, tel), (self.ts, tel_tan), (self.si, tel_i) = self.chunk(self.pf, self.pi, self.sf, self.si,
+                                                                          self.stops, self.tp, self.ts)
+        return tel, tel_tan, tel_i
+
+    @functools.cached_property
+    def carried(self) -> list[str]:
+        """The paths of the float leaves that carry tangents, in ``ts``'s order."""
+        return [path for path, d in zip(self.paths, self.s_diff) if d]
+
+    def value(self, path: str) -> np.ndarray:
+        return np.asarray(self.sf[self.paths.index(path)])
+
+    def tangent(self, path: str) -> np.ndarray:
+        """(K, *leaf) tangents of the state leaf ``path`` (0 where it carries none)."""
+        if path in self.carried:
+            return np.asarray(self.ts[self.carried.index(path)])
+        return np.zeros((len(self.wrt), *np.shape(self.value(path))))
+
+
 def figure_records(p, s, series: dict, reason: str) -> tuple[dict, np.ndarray]:
     """Where a run's figures are read, on the host: (the index of each of ``RECORDS`` in the run's
     kept records ``series`` — channel -> array, ``time_s`` and ``true.landed`` among them —; the
@@ -465,21 +520,17 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
 
     p, s, cfg = built.params, built.state, built.config
     wrt = parse_wrt(wrt_spec, p, s)
-    pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff = tangent_sets(p, s, wrt)
-    tp = _pick(_tangents(p, wrt, "params"), p_diff)
-    ts = _pick(_tangents(s, wrt, "state"), s_diff)
     # chunks of at most CHUNK_RECORDS records (the built-ins' 50 are kept); no record is pushed
     # forward after the end (sim.run.records_to_end)
     rpc = min(cfg.records_per_chunk, CHUNK_RECORDS)
-    jvp_chunk = _jvp_chunk_fn(cfg.frames_per_record, rpc, p_def, p_mask, s_def, s_mask, p_diff, s_diff)
+    tr = TangentRun.start(p, s, wrt, cfg.frames_per_record, rpc, stops_of(cfg))
     record_dt = cfg.frames_per_record * float(p.dt_s)
     end_record = int(round(cfg.duration_s / record_dt))
     done = 0
     reason = "end time"
-    stops = stops_of(cfg)
     kept, kept_tan = [], []                    # the kept records of each chunk, and their tangents
     while done < end_record:
-        (sf, tel), (ts, tel_tan), (si, tel_i) = jvp_chunk(pf, pi, sf, si, stops, tp, ts)
+        tel, tel_tan, tel_i = tr.step()
         tel_np = {k: np.asarray(v) for k, v in tel.items()}
         n = min(rpc, end_record - done)
         finite = tel_np["finite"] > 0.5
@@ -503,11 +554,11 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
         raise ValueError("the run is shorter than one record: nothing to differentiate")
     series = {k: np.concatenate([c[k] for c in kept]) for k in kept[0]}
     series_tan = {k: np.concatenate([c[k] for c in kept_tan], axis=1) for k in kept_tan[0]}
-    final = _merge(s_def, s_mask, sf, si)
+    final = _merge(tr.s_def, tr.s_mask, tr.sf, tr.si)
     idx, have = figure_records(p, final, series, reason)
     has_lgc = bool(have[FIGURES.index("miss_m")])
-    vals, jac = _figures_fn(p_def, p_mask, s_def, s_mask, p_diff, s_diff, has_lgc)(
-        pf, pi, sf, si, pick_records(series, idx), record_constants(series, idx, reason), tp, ts,
+    vals, jac = _figures_fn(tr.p_def, tr.p_mask, tr.s_def, tr.s_mask, tr.p_diff, tr.s_diff, has_lgc)(
+        tr.pf, tr.pi, tr.sf, tr.si, pick_records(series, idx), record_constants(series, idx, reason), tr.tp, tr.ts,
         pick_records(series_tan, idx))
     vals, jac = np.array(vals), np.array(jac).T
     vals[~have] = np.nan
