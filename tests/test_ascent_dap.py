@@ -128,13 +128,13 @@ def test_the_lgcs_aps_thrust_model_is_a_first_order_response_with_the_pads_tail_
     lp = LgcParams.default()
     tau = float(lp.ascent.aps_tail_off_impulse_ns) / float(lp.ascent.aps_thrust_n)
     assert tau == pytest.approx(float(PP.aps_response_s), rel=1e-12)
-    mean, level = aps_thrust_model(lp, jnp.asarray(0.0), jnp.asarray(1.0), DT)
+    level, mean = aps_thrust_model(lp, jnp.asarray(0.0), jnp.asarray(1.0), DT)
     assert float(mean) == pytest.approx(1.0 - tau / DT * (1.0 - np.exp(-DT / tau)), rel=1e-12)
     for _ in range(9):
-        _, level = aps_thrust_model(lp, level, jnp.asarray(1.0), DT)
+        level, _ = aps_thrust_model(lp, level, jnp.asarray(1.0), DT)
     assert float(level) == pytest.approx(1.0 - np.exp(-10 * DT / tau), rel=1e-12)
     level, impulse = jnp.asarray(1.0), 0.0
     for _ in range(400):
-        mean, level = aps_thrust_model(lp, level, jnp.asarray(0.0), DT)
+        level, mean = aps_thrust_model(lp, level, jnp.asarray(0.0), DT)
         impulse += float(mean) * DT
     assert impulse == pytest.approx(tau, rel=1e-9)

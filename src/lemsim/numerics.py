@@ -100,6 +100,15 @@ quantise_round = _straight_through(lambda x: jnp.round(x))
 # over the update period, not with the step. There the slope is the secant over the last N cycles,
 # (m_now − m_{k−N}) / N per cycle (the same as the step for a margin linear in time).
 
+def first_order_response(level, command, dt, tau):
+    """A first-order lag of time constant ``tau`` driven by ``command`` held over a frame of ``dt``,
+    exact over the frame: (the level at its end, its mean over the frame) from ``level`` at its
+    start. After a step the mean lags the command by τ (1 − e^(−Δt/τ))/Δt of the gap: the impulse
+    a cut-off from full leaves is τ."""
+    decay = jnp.exp(-dt / tau)
+    return command + (level - command) * decay, command + (level - command) * (1.0 - decay) * tau / dt
+
+
 def event_select(on, flipped, x_on, x_off, margin_now, margin_prev, margin_window=None, window_cycles=1.0):
     """``jnp.where(on, x_on, x_off)`` in value (bit for bit), with the switch-time derivative:
     where ``flipped`` (the selection changed at this cycle) and the margin went from

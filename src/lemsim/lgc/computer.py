@@ -93,6 +93,7 @@ from lemsim.lgc.autopilot import (DapParams, DapState, RodState, dap_initial, da
                                   dap_update, rod_initial, rod_throttle, rod_update, dap_channels,
                                   translation_jets)
 from lemsim.members import any_member
+from lemsim.numerics import first_order_response
 from lemsim.pgns.imu import frame_rotation
 from lemsim.lgc import hardware as hw
 from lemsim.lgc.hardware import LgcInputs
@@ -590,7 +591,7 @@ def _ascent_frame(p: LgcParams, ls: LgcState, inp: LgcInputs, dt) -> LgcState:
     # DAP-8's assumed thrust after this frame's command (with program 3 loaded, after its own:
     # lgc_after_cycle). Only here, in the ascent's branch: a descent that never starts the APS
     # pays nothing per frame
-    mean, level = (ls.aps_mean, ls.aps_level) if p.rendezvous is not None else aps_thrust_model(p, ls.aps_level,
+    level, mean = (ls.aps_level, ls.aps_mean) if p.rendezvous is not None else aps_thrust_model(p, ls.aps_level,
                                                                                                  aps, dt)
     return replace(ls, ascent=asc, aps_cmd=aps, aps_level=level, aps_mean=mean, engine_on=dps,
                    throttle_cmd=jnp.where(dps > 0.5, ls.throttle_cmd, 0.0))
@@ -693,25 +694,23 @@ def lgc_after_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, frame, dt, refsm
     ls = replace(ls, jets_s=jnp.zeros(16))
     tables = jet_tables(p.dap)       # parameters only: outside the conditional, out of the loop
     if p.rendezvous is not None:                 # the feed-forward's thrust of this frame (below)
-        ls = replace(ls, aps_mean=aps_thrust_model(p, ls.aps_level, ls.aps_cmd, dt)[0])
+        ls = replace(ls, aps_mean=aps_thrust_model(p, ls.aps_level, ls.aps_cmd, dt)[1])
     ls = jax.lax.cond(do_dap, lambda x: _dap_cycle(p, x, inp, refsmmat, tables), lambda x: x, ls)
     if p.rendezvous is not None:                 # program 3 holds the APS once it runs
         rs = ls.rendezvous
         ls = replace(ls, aps_cmd=jnp.where(on & (rs.stage > rdv.STAGE_OFF), rs.aps_on, ls.aps_cmd))
         # DAP-8's assumed thrust after the frame's final command (the ascent program's too: with
         # program 3 loaded the ascent branch leaves it to here)
-        ls = replace(ls, aps_level=aps_thrust_model(p, ls.aps_level, ls.aps_cmd, dt)[1])
+        ls = replace(ls, aps_level=aps_thrust_model(p, ls.aps_level, ls.aps_cmd, dt)[0])
     return ls
 
 
 def aps_thrust_model(p: LgcParams, level, command, dt):
     """DAP-8's APS thrust as the LGC assumes it: its own command through a first-order response
     whose time constant is the pad's tail-off impulse over the rated thrust (the F·τ tail-off the
-    cut-off compensation, N-47/N-51, assumes). Returns (the frame's mean fraction, the fraction at
-    its end) for ``level`` at the frame's start and the frame's ``command``."""
-    tau = p.ascent.aps_tail_off_impulse_ns / p.ascent.aps_thrust_n
-    decay = jnp.exp(-dt / tau)
-    return command + (level - command) * (1.0 - decay) * tau / dt, command + (level - command) * decay
+    cut-off compensation, N-47/N-51, assumes). Returns (the fraction at the frame's end, its mean over
+    the frame) for ``level`` at the frame's start and the frame's ``command``."""
+    return first_order_response(level, command, dt, p.ascent.aps_tail_off_impulse_ns / p.ascent.aps_thrust_n)
 
 
 def lgc_channels(ls: LgcState) -> dict:

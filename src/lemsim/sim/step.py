@@ -38,7 +38,7 @@ from lemsim.displays import visual
 from lemsim.lgc import computer as lgc_computer
 from lemsim.members import any_member, per_member
 from lemsim.pgns.imu import ImuDrive, imu_state_channels, imu_update
-from lemsim.numerics import matvec3, safe_norm
+from lemsim.numerics import first_order_response, matvec3, safe_norm
 from lemsim.pytree import pytree_dataclass, replace, tree_where
 from lemsim.sim import crew, events, mission, sensors, sequencer
 from lemsim.sim.state import Inputs, SimParams, SimState, Touchdown, time_s
@@ -260,9 +260,7 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
     # 2. actuators
     thr_cmd = prop.dps_throttle_limit(pp, thr_cmd)
     target = prop.dps_target_throttle(pp, dps_on, thr_cmd, staged)     # with the DPS malfunctions
-    decay = jnp.exp(-dt / pp.dps_lag_s)
-    throttle_end = target + (s.dps_throttle - target) * decay
-    throttle_mean = target + (s.dps_throttle - target) * (1.0 - decay) * pp.dps_lag_s / dt
+    throttle_end, throttle_mean = first_order_response(s.dps_throttle, target, dt, pp.dps_lag_s)
     trim_target = prop.dps_trim_command(pp, mp0.cg_m)
     rcs_request = u.rcs_request_s if p.lgc is not None else jnp.maximum(u.rcs_request_s, direct_rcs)
     if p.lgc is not None:

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lemsim.numerics import ordered_sum
+from lemsim.numerics import first_order_response, ordered_sum
 from lemsim.pytree import pytree_dataclass, replace
 from lemsim.units import DEG, G0, LBF
 
@@ -168,10 +168,7 @@ def aps_thrust_response(p: PropulsionParams, level, command, dt):
     After a cut-off from full thrust the remaining impulse is F·τ (the tail-off), the closed
     form the LGC's tail-off compensation uses (N-47, N-51).
     """
-    decay = jnp.exp(-dt / p.aps_response_s)
-    end = command + (level - command) * decay
-    mean = command + (level - command) * (1.0 - decay) * p.aps_response_s / dt
-    return end, mean
+    return first_order_response(level, command, dt, p.aps_response_s)
 
 
 def dps_gimbal_response(p: PropulsionParams, gimbal, command, dt):
