@@ -143,3 +143,36 @@ def test_two_jet_x_pair_has_no_net_torque():
     centre = np.array([pos[:, 0].mean(), 0.0, 0.0])
     torque = sum(np.cross(p_ - centre, d_) for p_, d_ in zip(pos, d))
     np.testing.assert_allclose(torque, 0.0, atol=1e-9)
+
+
+def _at_gate(p, j, rho, closing=28.0, t_s=5_000.0):
+    """guidance_cycle of a coasting terminal phase before gate ``j``, the LEM ``rho`` behind the
+    CSM along track and closing at ``closing`` (the LGC's CSM state at ``t_s``), as a function of
+    ``rho``."""
+    r_c = RADIUS_M + 111_000.0
+    v_c = math.sqrt(MU_M3PS2 / r_c)
+    csm_r0, csm_v0 = jnp.asarray([r_c, 0.0, 0.0]), jnp.asarray([0.0, v_c, 0.0])
+    rs0 = replace(rdv.rendezvous_initial(), stage=jnp.asarray(rdv.STAGE_TERMINAL), reduced=jnp.asarray(1.0),
+                  next_correction=jnp.asarray(2.0), start_s=jnp.asarray(0.0), t_i_s=jnp.asarray(6_000.0),
+                  gate=jnp.asarray(float(j)))
+    v_m = csm_v0 + jnp.asarray([0.0, closing, 0.0])
+
+    def cycle(range_m):
+        r_m = csm_r0 - jnp.asarray([0.0, 1.0, 0.0]) * range_m
+        return rdv.guidance_cycle(p, rs0, r_m, v_m, csm_r0, csm_v0, jnp.asarray(t_s), jnp.asarray([0.0, 0.0, 1.0]),
+                                  jnp.eye(3), jnp.eye(3), jnp.zeros(3), jnp.asarray(t_s), jnp.asarray(MU_M3PS2))
+    return cycle
+
+
+def test_each_gate_sets_tg4s_intercept_time_at_its_desired_closing_rate():
+    """TG-4: inside gate ρ_j the new T_I is t + ρ/ρ̇_D,j with gate j's own ρ̇_D (20, 10, 4 m/s by
+    default); the next gate is armed and a correction begins. (The gate's rate was once read as
+    ρ̇_D,j + 2 m/s: a selection summed with 1 in the unselected slots.)"""
+    p = rdv.RendezvousParams.default()
+    t_s = 5_000.0
+    for j in range(rdv.N_GATES):
+        rho = float(p.gates_m[j]) - 10.0
+        out = _at_gate(p, j, rho, t_s=t_s)(jnp.asarray(rho))
+        assert float(out.gate) == j + 1.0, j
+        assert float(out.burn) in (rdv.BURN_ORIENT, rdv.BURN_TRANSLATE), j
+        np.testing.assert_allclose(float(out.t_i_s) - t_s, rho / float(p.gate_rates_mps[j]), rtol=1e-12)

@@ -347,7 +347,8 @@ def guidance_cycle(p: RendezvousParams, rs: RendezvousState, r_m, v_m, csm_r0, c
         & (t_s >= t_cor - 1e-9)
     gidx = rs.gate.astype(jnp.int32)
     gate_r = jnp.sum(jnp.where(jnp.arange(N_GATES) == gidx, p.gates_m, 0.0))
-    gate_rate = jnp.sum(jnp.where(jnp.arange(N_GATES) == gidx, p.gate_rates_mps, 1.0))
+    gate_rate = jnp.sum(jnp.where(jnp.arange(N_GATES) == gidx, p.gate_rates_mps, 0.0))
+    gate_rate = jnp.where(gate_rate > 0.0, gate_rate, 1.0)       # past the last gate: unused
     gate_due = coasting & (rs.stage == STAGE_TERMINAL) & (gidx < N_GATES) & (rng <= gate_r) & (rng > p.brake_range_m)
     brake_due = coasting & (rs.stage == STAGE_TERMINAL) & (rng <= p.brake_range_m)
     sk_due = coasting & (rs.stage == STAGE_STATIONKEEP) & (jnp.sqrt(dot3(v_rel, v_rel)) > p.stationkeep_deadband_mps)
