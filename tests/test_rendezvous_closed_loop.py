@@ -123,6 +123,51 @@ def test_corrections_midcourse_times_gates_once_each_and_braking(flown):
     assert int(rs.n_obs) >= 45                                           # 60-s observations, most good
 
 
+#: the rendezvous radar's range bias σ in benchmarks/rendezvous_dispersed.toml, and the sweep's runs over ±2 σ
+RANGE_BIAS_SIGMA_M, RANGE_BIAS_RUNS = 20.0, 9
+#: |derivative − the runs' slope| allowed per σ. Measured (session 21): final range −22.7 m against
+#: the runs' −23.9 ± 0.4 (without TG-4d −45.1), range rate −0.0108 against −0.0070 ± 0.0014 m/s
+#: (with the braking's first pulse moved but its last pulses' derivative dropped where an attitude
+#: pulse outlasts them on a jet: +0.17)
+RANGE_BIAS_TOL = {"final_range_m": 4.0, "final_range_rate_mps": 0.006}
+
+
+def test_the_final_ranges_derivative_is_the_runs_slope_across_the_gates_cycles(flown):
+    """TG-4d: the final range and range rate per σ of the rendezvous radar's range bias — the
+    whole-run jvp (`lemsim sensitivity`) against the least-squares slope of 9 single runs over
+    ±2 σ, across which each gate's burn and the braking start a 2-s cycle or more apart. The gates
+    act at the first cycle inside them: without TG-4d's mean shift of each burn's start and T_I the
+    derivative held the cycles and gave twice the runs' slope of the final range; and where an
+    attitude pulse outlasts a burn's last pulses on a jet, the burn's derivative must still reach
+    the jet (`lgc.computer._dap_cycle`), or the braking's end leaves a range rate the runs do not
+    have (docs/performance.md, session 21)."""
+    import dataclasses
+
+    from lemsim.analysis import sensitivity as sens
+    from lemsim.analysis.derivative_check import moved
+
+    b = flown[0]
+    cfg = RunConfig(frames_per_record=FPR, records_per_chunk=50, duration_s=b.config.duration_s,
+                    stop_on_touchdown=False)
+    built = dataclasses.replace(b, config=cfg)
+    res = sens.sensitivity(built, "rendezvous_radar.range_bias_m")
+    w = sens.parse_wrt("rendezvous_radar.range_bias_m", b.params, b.state)[0]
+    moves = np.linspace(-2.0, 2.0, RANGE_BIAS_RUNS) * RANGE_BIAS_SIGMA_M
+    rows, starts = [], []
+    for d in moves:
+        p, s = moved(built, w, d)
+        fs, rs, ts = run(p, s, cfg)
+        rows.append(summarize("rendezvous", "", rs, ts, p, fs))
+        starts.append(np.asarray(fs.lgc.rendezvous.log_t_s)[2:6])          # the three gates, the braking
+    starts = np.array(starts)
+    assert np.all(starts.max(0) - starts.min(0) >= 2.0), starts           # each moved a cycle or more
+    for f, tol in RANGE_BIAS_TOL.items():
+        y = np.array([r[f] for r in rows])
+        slope = np.polyfit(moves, y, 1)[0] * RANGE_BIAS_SIGMA_M
+        d = res.jacobian[res.figures.index(f), 0] * RANGE_BIAS_SIGMA_M
+        assert abs(d - slope) <= tol, (f, d, slope)
+
+
 def test_program3_starts_by_itself_after_the_mode_a_cutoff():
     b = scenario.build(scenario.load("ascent-intercept"))
     cfg = RunConfig(frames_per_record=20, records_per_chunk=50, duration_s=560.0, stop_on_touchdown=False)

@@ -176,3 +176,55 @@ def test_each_gate_sets_tg4s_intercept_time_at_its_desired_closing_rate():
         assert float(out.gate) == j + 1.0, j
         assert float(out.burn) in (rdv.BURN_ORIENT, rdv.BURN_TRANSLATE), j
         np.testing.assert_allclose(float(out.t_i_s) - t_s, rho / float(p.gate_rates_mps[j]), rtol=1e-12)
+
+
+def _gate_crossing(rho0, closing=28.0, gate=8000.0, rate=20.0, cycle=2.0, phases=40_000):
+    """A straight-line approach ρ(t) = ρ0 − closing·t acted on at 2-s cycles t_k = φ + k·cycle:
+    the mean over the cycle's phase φ of the first cycle inside the gate and of TG-4's
+    T_I = t_k + ρ(t_k)/ρ̇_D there (NumPy)."""
+    phi = (np.arange(phases) + 0.5) / phases * cycle
+    k = np.ceil(((rho0 - gate) / closing - phi) / cycle)
+    t = phi + np.maximum(k, 0.0) * cycle
+    return t.mean(), (t + (rho0 - closing * t) / rate).mean()
+
+
+def test_a_gates_burn_start_and_intercept_time_move_with_the_crossing_on_average():
+    """TG-4d: a gate acts at the first 2-s cycle inside it, so across a dispersion of the LGC's
+    range its burn starts (and TG-4's new T_I falls), on average over where the cycle falls, later
+    by the crossing's shift δt* = −δρ/ρ̇ — computed here over 40,000 phases of a straight-line
+    approach at 28 m/s — where the pathwise derivative holds the cycle (δT_I = δρ/ρ̇_D). T_I is
+    TG-4's in value; its derivative and that of the carried start shift (value 0) are the phases'
+    mean slope; the burn's first full pulse is shortened by δt* (given twice: sim.step's
+    min(on-time, dt) at its tie passes half), the next is not."""
+    from lemsim.lgc.autopilot import DapParams
+    p = rdv.RendezvousParams.default()
+    rho, closing = 7_990.0, 28.0
+    cycle = _at_gate(p, 0, rho, closing)
+    out, d_out = jax.jvp(cycle, (jnp.asarray(rho),), (jnp.asarray(1.0),))
+    assert float(out.gate) == 1.0 and float(out.burn) == rdv.BURN_ORIENT        # the 8,000-m gate acted
+    assert float(out.onset_shift_s) == 0.0 and float(out.onset_pending) == 1.0
+    # the same approach from outside the gate, moved by ±h/2 (0.36 s of crossing, 1/5.6 of a cycle)
+    h, start = 10.0, 8_100.0
+    t_lo, ti_lo = _gate_crossing(start - 0.5 * h, closing)
+    t_hi, ti_hi = _gate_crossing(start + 0.5 * h, closing)
+    mean_t, mean_ti = (t_hi - t_lo) / h, (ti_hi - ti_lo) / h
+    np.testing.assert_allclose(float(d_out.onset_shift_s), mean_t, rtol=2e-3)
+    np.testing.assert_allclose(float(d_out.t_i_s), mean_ti, rtol=2e-3)      # the pathwise 1/20 s is 40 % more
+
+    sel = DapParams.default().translation_select
+
+    def pulses(range_m):
+        rs = replace(cycle(range_m), burn=jnp.asarray(rdv.BURN_THRUST), engine=jnp.asarray(rdv.ENGINE_RCS4),
+                     vg_mps=jnp.asarray([5.0, 0.0, 0.0]))
+        rs1, _, jets1 = rdv.dap_cycle(p, rs, jnp.zeros(3), jnp.eye(3), jnp.eye(3), jnp.asarray(2500.0), sel,
+                                      jnp.zeros(16), jnp.asarray(0.0), 0.1)
+        _, _, jets2 = rdv.dap_cycle(p, rs1, jnp.zeros(3), jnp.eye(3), jnp.eye(3), jnp.asarray(2500.0), sel,
+                                    jnp.zeros(16), jnp.asarray(0.0), 0.1)
+        return jets1, jets2
+
+    (j1, j2), (dj1, dj2) = jax.jvp(pulses, (jnp.asarray(rho),), (jnp.asarray(1.0),))
+    j1, j2, dj1, dj2 = (np.asarray(x) for x in (j1, j2, dj1, dj2))
+    on = j1 > 0.0
+    assert on.sum() == 4 and np.all(j1[on] == 0.1) and np.all(j2[on] == 0.1)        # full pulses
+    np.testing.assert_allclose(dj1[on], -2.0 * mean_t, rtol=2e-3)
+    assert np.all(dj1[~on] == 0.0) and np.all(dj2 == 0.0)

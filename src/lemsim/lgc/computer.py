@@ -93,7 +93,7 @@ from lemsim.lgc.autopilot import (DapParams, DapState, RodState, dap_initial, da
                                   dap_update, rod_initial, rod_throttle, rod_update, dap_channels,
                                   translation_jets)
 from lemsim.members import any_member
-from lemsim.numerics import first_order_response
+from lemsim.numerics import first_order_response, value_with_derivative
 from lemsim.pgns.imu import frame_rotation
 from lemsim.lgc import hardware as hw
 from lemsim.lgc.hardware import LgcInputs
@@ -639,7 +639,11 @@ def _dap_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, tables):
     tr = translation_jets(p.dap, inp.crew.ttca) * p.dap.cycle_s
     jets = jnp.where(tr > jets, tr, jets)            # (a NaN on-time stays)
     if p.rendezvous is not None:
-        jets = jnp.where(rdv_jets > jets, rdv_jets, jets)   # program 3's burn / translation jets (the same)
+        # program 3's burn / translation jets, the same max; in derivative the burn's where it fires
+        # (TG-4d): its loop on V̄_G delivers what it commands, and an attitude pulse that outlasts a
+        # burn's pulse on a jet (its last, short ones) must not drop what that pulse carries
+        merged = jnp.where(rdv_jets > jets, rdv_jets, jets)
+        jets = value_with_derivative(merged, jnp.where(rdv_jets > 0.0, rdv_jets, jets))
     # RCS bookkeeping: the jet on-times the DAP itself commands, at the pad-loaded jet flow
     mass = ls.mass_kg - jnp.sum(jets) * p.rcs_flow_kgps
     return replace(ls, dap=ds, jets_s=jets, gimbal_cmd_rad=gim, mass_kg=mass, att_cmd_body_from_m=att_cmd,

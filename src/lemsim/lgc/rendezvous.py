@@ -37,6 +37,16 @@ wires them into the LGC and adds the guidance:
   **TG-2 (11)** the measurement set becomes ``terminal_measurement_set`` (range rate in).
 * **TG-4 (13)** at each LOS range gate ρ_j (``gates_m``) a new T_I = t + ρ/ρ̇_D,j
   (``gate_rates_mps``), Lambert to the CSM there and a correction as MC-13.
+* **TG-4d (derivative model, this project's; values bit for bit).** A gate (and the braking
+  range) acts at the first 2-s cycle inside it, so across a dispersion of what the LGC measures
+  its burn starts, on average over where the cycle falls, δt* = −δ(ρ − ρ_j)/ρ̇ later, and its T_I
+  moves by δt* (ρ ≈ ρ_j where it acts); the pathwise derivative would hold the cycle (δT_I =
+  δρ/ρ̇_D, the burn where it was). δt* rides to the burn's first pulse as a value-0 carrier
+  (``onset_shift_s``) and shortens each jet's pulse that fills the cycle by it: the thrust starts
+  δt* later and the closed loop on V̄_G ends it later (a shorter pulse moves within its cycle and
+  keeps its on-time). Where the burn's jets fire, the DAP's merge with the attitude jets carries
+  the burn's derivative (``lgc.computer._dap_cycle``). The rendezvous's final-range derivative was
+  twice the Monte Carlo's without them (docs/performance.md, session 21).
 * **Small corrections** (chosen): below ``steer_min_dv_mps`` (1 m/s) a correction is flown by RCS
   translation along the body axes without turning (the direction of a small V̄_G wanders with
   each re-initialisation of the navigation, and the turn would cost more than the burn).
@@ -51,13 +61,14 @@ auto-track on. All switches are array leaves; fixed-size schedules (inf: unused)
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from lemsim.lgc import estimator as est_mod
 from lemsim.lgc.kepler import kepler_universal
 from lemsim.lgc.lambert import lambert
-from lemsim.numerics import dot3, matvec3
+from lemsim.numerics import dot3, matvec3, value_with_derivative
 from lemsim.pgns.imu import euler_angles, euler_dcm
 from lemsim.pytree import pytree_dataclass, replace, tree_where
 from lemsim.sensors.rendezvous_radar import pointing_angles
@@ -201,6 +212,8 @@ class RendezvousState:
     log_dv_mps: Array            # (N_LOG,) sensed |ΔV| of the burn
     n_log: Array
     rr_cmd_rad: Array            # (2,) designated shaft, trunnion
+    onset_shift_s: Array         # 0 in value; its derivative the burn's start time's (TG-4d), taken off its first pulse
+    onset_pending: Array         # 1 from a gate's or the braking's burn until its first pulse fires
 
 
 def rendezvous_initial() -> RendezvousState:
@@ -212,7 +225,7 @@ def rendezvous_initial() -> RendezvousState:
         t_i_s=_f(jnp.inf), vg_mps=jnp.zeros(3), rate_cmd_radps=jnp.zeros(3), gimbal_cmd_rad=jnp.zeros(3),
         aps_on=z, burn_start_s=_f(jnp.nan), burn_dv_mps=z, total_dv_mps=z, fired=z,
         log_t_s=jnp.full(N_LOG, jnp.nan), log_dv_cmd_mps=jnp.zeros(N_LOG), log_dv_mps=jnp.zeros(N_LOG), n_log=z,
-        rr_cmd_rad=jnp.zeros(2))
+        rr_cmd_rad=jnp.zeros(2), onset_shift_s=z, onset_pending=z)
 
 
 # --- MC-14, MC-15 -----------------------------------------------------------------------------
@@ -352,7 +365,16 @@ def guidance_cycle(p: RendezvousParams, rs: RendezvousState, r_m, v_m, csm_r0, c
     gate_due = coasting & (rs.stage == STAGE_TERMINAL) & (gidx < N_GATES) & (rng <= gate_r) & (rng > p.brake_range_m)
     brake_due = coasting & (rs.stage == STAGE_TERMINAL) & (rng <= p.brake_range_m)
     sk_due = coasting & (rs.stage == STAGE_STATIONKEEP) & (jnp.sqrt(dot3(v_rel, v_rel)) > p.stationkeep_deadband_mps)
-    t_i = jnp.where(gate_due, t_s + rng / gate_rate, rs.t_i_s)
+    # TG-4d (derivative model, values bit for bit): a gate or the braking range is acted on at the
+    # first 2-s cycle inside it, so across a dispersion its burn starts, on average over where the
+    # cycle falls, δt* = −δ(ρ − ρ_gate)/ρ̇ later, and its T_I = t + ρ/ρ̇_D with ρ ≈ ρ_gate moves by
+    # δt* too; the pathwise derivative holds the cycle. δt* rides as a value-0 carrier to the burn's
+    # first pulse (dap_cycle).
+    closing = jax.lax.stop_gradient(jnp.minimum(dot3(rho, v_rel) / rng, -1e-3))   # the LGC's ρ̇ < 0
+    edge = jnp.where(gate_due, gate_r, p.brake_range_m)
+    shift = value_with_derivative(_f(0.0), -(rng - edge) / closing)
+    t_i = jnp.where(gate_due, value_with_derivative(t_s + rng / gate_rate, t_s + shift + gate_r / gate_rate),
+                    rs.t_i_s)
     vg_lam, ok = lambert_vg(r_m, v_m, csm_r0, csm_v0, csm_epoch_s, t_s, t_i, mu, normal)
     dv = jnp.sqrt(dot3(vg_lam, vg_lam))
     corr_new = (mcc_due | gate_due) & ok & (dv >= p.min_correction_mps)
@@ -366,7 +388,9 @@ def guidance_cycle(p: RendezvousParams, rs: RendezvousState, r_m, v_m, csm_r0, c
     rs = tree_where(new_burn, replace(logged, burn=jnp.where(steer_new, BURN_ORIENT, BURN_TRANSLATE),
                                       lambert_target=corr_new.astype(jnp.float64),
                                       engine=jnp.where(steer_new, engine_choice(p, dv), ENGINE_RCS4),
-                                      burn_start_s=_f(t_s), burn_dv_mps=_f(0.0), gimbal_cmd_rad=gimbal_rad), rs)
+                                      burn_start_s=_f(t_s), burn_dv_mps=_f(0.0), gimbal_cmd_rad=gimbal_rad,
+                                      onset_shift_s=jnp.where(gate_due | brake_due, shift, 0.0),
+                                      onset_pending=(gate_due | brake_due).astype(jnp.float64)), rs)
     # V̄_G of the burn in progress (corrections: Lambert to T_I each cycle; braking and holding: v_rel)
     steering = (rs.burn == BURN_ORIENT) | (rs.burn == BURN_THRUST)
     vg = jnp.where(rs.burn == BURN_NONE, 0.0, jnp.where(rs.lambert_target > 0.5, vg_lam, v_rel))
@@ -402,8 +426,17 @@ def dap_cycle(p: RendezvousParams, rs: RendezvousState, dv_since_cycle_m, body_f
     acc = n_jets * p.rcs_thrust_n / mass_kg
     thrusting = rs.burn == BURN_THRUST
     rcs_burn = thrusting & (rs.engine != ENGINE_APS)
+    first = rs.onset_pending > 0.5
+
+    def shifted(t_on):
+        # TG-4d: the first pulse of a gate's or the braking's burn shortened by the start's shift
+        # δt* (value 0) where it fills the cycle: a burn's thrust moved δt* later; a shorter pulse
+        # moves within its cycle and keeps its on-time. A whole-frame pulse's derivative reaches the
+        # jets halved (the frame's min(on-time, dt) at its tie, sim.step), so it is given twice.
+        return t_on - jnp.where(first & (t_on >= cycle_s), 2.0 * rs.onset_shift_s, 0.0)
+
     on = jnp.clip(along / acc, 0.0, cycle_s)
-    jets_burn = mask * on * rcs_burn
+    jets_burn = mask * shifted(on) * rcs_burn
     end_rcs = rcs_burn & (along / acc <= cycle_s)
     end_aps = thrusting & (rs.engine == ENGINE_APS) & (along <= aps_tail_off_dv_mps)
     # translation: per body axis, the jets pushing along V̄_G's component, for its on-time
@@ -415,7 +448,7 @@ def dap_cycle(p: RendezvousParams, rs: RendezvousState, dv_since_cycle_m, body_f
             m = translation_select[i, k] * (1.0 - jet_failed)
             a_i = jnp.maximum(jnp.sum(m), 1.0) * p.rcs_thrust_n / mass_kg
             t_on = jnp.clip(sgn * vb[i] / a_i, 0.0, cycle_s)
-            t_on = jnp.where(t_on >= p.translate_min_s, t_on, 0.0)
+            t_on = shifted(jnp.where(t_on >= p.translate_min_s, t_on, 0.0))
             jets_tr = jnp.maximum(jets_tr, m * t_on)
             big = jnp.maximum(big, t_on)
     translating = rs.burn == BURN_TRANSLATE
@@ -425,7 +458,9 @@ def dap_cycle(p: RendezvousParams, rs: RendezvousState, dv_since_cycle_m, body_f
     steering = (rs.burn == BURN_ORIENT) | thrusting
     fired = (jnp.sum(jets) > 0.0) | (rs.aps_on > 0.5)
     rs = replace(rs, gimbal_cmd_rad=jnp.where(steering, gim, rs.gimbal_cmd_rad),
-                 fired=jnp.maximum(rs.fired, fired.astype(jnp.float64)))
+                 fired=jnp.maximum(rs.fired, fired.astype(jnp.float64)),
+                 onset_shift_s=jnp.where(fired, 0.0, rs.onset_shift_s),
+                 onset_pending=jnp.where(fired, 0.0, rs.onset_pending))
     rs = _close_burn(rs, ending)
     return rs, att, jets
 
