@@ -44,7 +44,8 @@ wires them into the LGC and adds the guidance:
   δρ/ρ̇_D, the burn where it was). δt* rides to the burn's first pulse as a value-0 carrier
   (``onset_shift_s``) and shortens each jet's pulse that fills the cycle by it: the thrust starts
   δt* later and the closed loop on V̄_G ends it later (a shorter pulse moves within its cycle and
-  keeps its on-time). Where the burn's jets fire, the DAP's merge with the attitude jets carries
+  keeps its on-time; an APS burn's start is not moved: the gates' burns are RCS ones by TG-5's
+  table). Where the burn's jets fire, the DAP's merge with the attitude jets carries
   the burn's derivative (``lgc.computer._dap_cycle``). The rendezvous's final-range derivative was
   twice the Monte Carlo's without them (docs/performance.md, session 21).
 * **Small corrections** (chosen): below ``steer_min_dv_mps`` (1 m/s) a correction is flown by RCS
