@@ -125,15 +125,16 @@ def test_corrections_midcourse_times_gates_once_each_and_braking(flown):
 
 #: the rendezvous radar's range bias σ in benchmarks/rendezvous_dispersed.toml, and the sweep's runs over ±2 σ
 RANGE_BIAS_SIGMA_M, RANGE_BIAS_RUNS = 20.0, 9
-#: |derivative − the runs' slope| allowed per σ. Measured (session 21): final range −22.7 m against
-#: the runs' −23.9 ± 0.4 (without TG-4d −45.1), range rate −0.0108 against −0.0070 ± 0.0014 m/s
+#: |derivative − the runs' slope| allowed per σ. Measured (session 21): final range −22.6 m against
+#: the runs' −23.9 ± 0.4 (without TG-4d −45.1), range rate −0.0114 against −0.0070 ± 0.0014 m/s
 #: (with the braking's first pulse moved but its last pulses' derivative dropped where an attitude
-#: pulse outlasts them on a jet: +0.17)
-RANGE_BIAS_TOL = {"final_range_m": 4.0, "final_range_rate_mps": 0.006}
+#: pulse outlasts them on a jet: +0.17), RCS left −0.04 against −0.18 ± 0.21 kg (with the braking's
+#: Y and Z pulses moved too, their moment about the CG in the derivative: −1.26)
+RANGE_BIAS_TOL = {"final_range_m": 4.0, "final_range_rate_mps": 0.006, "rcs_propellant_left_kg": 0.8}
 
 
 def test_the_final_ranges_derivative_is_the_runs_slope_across_the_gates_cycles(flown):
-    """TG-4d: the final range and range rate per σ of the rendezvous radar's range bias — the
+    """TG-4d: the final range, range rate and RCS left per σ of the rendezvous radar's range bias — the
     whole-run jvp (`lemsim sensitivity`) against the least-squares slope of 9 single runs over
     ±2 σ, across which each gate's burn and the braking start a 2-s cycle or more apart. The gates
     act at the first cycle inside them: without TG-4d's mean shift of each burn's start and T_I the

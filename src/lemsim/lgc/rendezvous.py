@@ -42,10 +42,11 @@ wires them into the LGC and adds the guidance:
   its burn starts, on average over where the cycle falls, δt* = −δ(ρ − ρ_j)/ρ̇ later, and its T_I
   moves by δt* (ρ ≈ ρ_j where it acts); the pathwise derivative would hold the cycle (δT_I =
   δρ/ρ̇_D, the burn where it was). δt* rides to the burn's first pulse as a value-0 carrier
-  (``onset_shift_s``) and shortens each jet's pulse that fills the cycle by it: the thrust starts
-  δt* later and the closed loop on V̄_G ends it later (a shorter pulse moves within its cycle and
-  keeps its on-time; an APS burn's start is not moved: the gates' burns are RCS ones by TG-5's
-  table). Where the burn's jets fire, the DAP's merge with the attitude jets carries
+  (``onset_shift_s``) and shortens each +X or −X jet's pulse that fills the cycle by it: the
+  thrust starts δt* later and the closed loop on V̄_G ends it later (a shorter pulse moves within
+  its cycle and keeps its on-time; a translation's Y and Z pairs are not moved, whose moment about
+  the CG would put a torque into the derivative that the relay's limit cycle does not have; an
+  APS burn's start is not moved: the gates' burns are RCS ones by TG-5's table). Where the burn's jets fire, the DAP's merge with the attitude jets carries
   the burn's derivative (``lgc.computer._dap_cycle``). The rendezvous's final-range derivative was
   twice the Monte Carlo's without them (docs/performance.md, session 21).
 * **Small corrections** (chosen): below ``steer_min_dv_mps`` (1 m/s) a correction is flown by RCS
@@ -449,7 +450,9 @@ def dap_cycle(p: RendezvousParams, rs: RendezvousState, dv_since_cycle_m, body_f
             m = translation_select[i, k] * (1.0 - jet_failed)
             a_i = jnp.maximum(jnp.sum(m), 1.0) * p.rcs_thrust_n / mass_kg
             t_on = jnp.clip(sgn * vb[i] / a_i, 0.0, cycle_s)
-            t_on = shifted(jnp.where(t_on >= p.translate_min_s, t_on, 0.0))
+            t_on = jnp.where(t_on >= p.translate_min_s, t_on, 0.0)
+            if i == 0:                 # TG-4d: the X jets only (the Y and Z pairs' moment about the CG)
+                t_on = shifted(t_on)
             jets_tr = jnp.maximum(jets_tr, m * t_on)
             big = jnp.maximum(big, t_on)
     translating = rs.burn == BURN_TRANSLATE
