@@ -1,6 +1,6 @@
 """Where along a run a derivative leaves the runs' mean slope, without a Monte Carlo: per record,
 the whole-run jvp (``lemsim sensitivity``'s) of the true altitude and altitude rate — and, where
-the run has a CSM, the LEM–CSM range and range rate — against the least-squares slope of
+the run has a CSM, the LEM–CSM range and range rate —, and of the RCS propellant, against the least-squares slope of
 ``--runs`` single runs with one dispersed variable moved evenly over ±``--span`` σ, per σ.
 
     PYTHONPATH=src python benchmarks/sweep_track.py SCENARIO --wrt PATH [--runs 11] [--span 2]
@@ -80,8 +80,10 @@ def main() -> None:
         r, v = tr.value("lem.position_m"), tr.value("lem.velocity_mps")
         has_csm = "csm.position_x_m" in tel
         csm = (vec(tel, "csm.position", "m", -1), vec(tel, "csm.velocity", "mps", -1)) if has_csm else ()
-        track[t] = (quantities(r, v, *csm),
-                    tangents(r, v, tr.tangent("lem.position_m")[0], tr.tangent("lem.velocity_mps")[0], *csm))
+        rcs, d_rcs = float(tr.value("lem.rcs_propellant_kg")), float(tr.tangent("lem.rcs_propellant_kg")[0])
+        track[t] = (np.append(quantities(r, v, *csm), rcs),
+                    np.append(tangents(r, v, tr.tangent("lem.position_m")[0], tr.tangent("lem.velocity_mps")[0], *csm),
+                              d_rcs))
     moves = np.linspace(-a.span, a.span, a.runs) * sigma
     rows = []
     for d in moves:
@@ -92,9 +94,11 @@ def main() -> None:
         for t in track:
             k = int(np.argmin(np.abs(tt - t)))
             csm = (vec(tel, "csm.position", "m", k), vec(tel, "csm.velocity", "mps", k)) if has_csm else ()
-            row[t] = quantities(vec(tel, "true.position", "m", k), vec(tel, "true.velocity", "mps", k), *csm)
+            row[t] = np.append(quantities(vec(tel, "true.position", "m", k), vec(tel, "true.velocity", "mps", k), *csm),
+                               tel["rcs.propellant_kg"][k])
         rows.append(row)
-    names = ["radius (m)", "radial speed (m/s)"] + (["range (m)", "range rate (m/s)"] if has_csm else [])
+    names = (["radius (m)", "radial speed (m/s)"] + (["range (m)", "range rate (m/s)"] if has_csm else [])
+             + ["RCS left (kg)"])
     print(f"per σ ({sigma:g}) of {a.wrt}, {a.runs} runs over ±{a.span:g} σ: runs' slope / derivative")
     print("t (s) | " + " | ".join(names))
     for t in sorted(track):
