@@ -329,6 +329,12 @@ class TangentRun:
         return cls(wrt, pf, pi, p_def, p_mask, sf, si, s_def, s_mask, p_diff, s_diff, tp, ts, stops, chunk,
                    _float_paths(s))
 
+    def rechunk(self, frames_per_record: int, records_per_chunk: int) -> None:
+        """From here on, chunks of ``records_per_chunk`` records of ``frames_per_record`` frames
+        (e.g. one frame a record through a window of the run; benchmarks/jet_track.py)."""
+        self.chunk = _jvp_chunk_fn(frames_per_record, records_per_chunk, self.p_def, self.p_mask, self.s_def,
+                                   self.s_mask, self.p_diff, self.s_diff)
+
     def step(self):
         """One chunk: (float telemetry, its tangents, integer telemetry with the end codes)."""
         (self.sf, tel), (self.ts, tel_tan), (self.si, tel_i) = self.chunk(self.pf, self.pi, self.sf, self.si,
