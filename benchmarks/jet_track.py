@@ -29,17 +29,14 @@ def main() -> None:
 
     from lemsim.analysis import lincov
     from lemsim.analysis import sensitivity as S
-    from lemsim.sim import dispersions as disp
     from lemsim.sim import scenario
     from lemsim.sim.run import stops_of
 
-    built = scenario.build(scenario.load(a.scenario))
-    variables, _ = lincov.variables(disp.plan(built))
-    chosen = [x for x in variables if x.wrt == a.wrt]
-    if not chosen:
-        raise SystemExit(f"--wrt: no dispersed variable {a.wrt!r}; the scenario has {[x.wrt for x in variables]}")
-    sigma = chosen[0].sigma
-    at = lincov.at_mean(built, variables)
+    try:
+        at, chosen = lincov.one_variable(scenario.build(scenario.load(a.scenario)), a.wrt)
+    except scenario.ScenarioError as e:
+        raise SystemExit(str(e)) from None
+    sigma = chosen.sigma
     p, s, cfg = at.params, at.state, at.config
     if not 0.0 <= a.at < cfg.duration_s:
         raise SystemExit(f"--at: {a.at} s is outside the run (0 … {cfg.duration_s} s)")

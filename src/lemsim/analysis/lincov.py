@@ -188,6 +188,18 @@ def all_gaussian_like(plan: disp.Plan) -> bool:
     return bool(got) and not excluded
 
 
+def one_variable(built, wrt: str):
+    """(``built`` at the dispersions' mean, the dispersed variable named ``wrt``): the point and the
+    σ a one-variable look inside the run works with (benchmarks/sweep_track.py, jet_track.py)."""
+    from lemsim.sim.scenario import ScenarioError
+
+    variables_, _ = variables(disp.plan(built))
+    chosen = [v for v in variables_ if v.wrt == wrt]
+    if not chosen:
+        raise ScenarioError(f"--wrt: no dispersed variable {wrt!r}; the scenario has {[v.wrt for v in variables_]}")
+    return at_mean(built, variables_), chosen[0]
+
+
 def at_mean(built, variables_: list[Variable]):
     """``built`` with every variable at its mean (the point the Jacobian is taken at)."""
     from lemsim.analysis.sensitivity import with_variable
