@@ -202,7 +202,7 @@ def test_a_gates_burn_start_and_intercept_time_move_with_the_crossing_on_average
     cycle = _at_gate(p, 0, rho, closing)
     out, d_out = jax.jvp(cycle, (jnp.asarray(rho),), (jnp.asarray(1.0),))
     assert float(out.gate) == 1.0 and float(out.burn) == rdv.BURN_ORIENT        # the 8,000-m gate acted
-    assert float(out.onset_shift_s) == 0.0 and float(out.onset_pending) == 1.0
+    assert float(out.onset_shift_s) == 0.0                                     # a carrier: value 0
     # the same approach from outside the gate, moved by ±h/2 (0.36 s of crossing, 1/5.6 of a cycle)
     h, start = 10.0, 8_100.0
     t_lo, ti_lo = _gate_crossing(start - 0.5 * h, closing)

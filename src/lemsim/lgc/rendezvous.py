@@ -42,12 +42,13 @@ wires them into the LGC and adds the guidance:
   its burn starts, on average over where the cycle falls, δt* = −δ(ρ − ρ_j)/ρ̇ later, and its T_I
   moves by δt* (ρ ≈ ρ_j where it acts); the pathwise derivative would hold the cycle (δT_I =
   δρ/ρ̇_D, the burn where it was). δt* rides to the burn's first pulse as a value-0 carrier
-  (``onset_shift_s``) and shortens each +X or −X jet's pulse that fills the cycle by it: the
+  (``onset_shift_s``, a constant 0 after it) and shortens each +X or −X jet's pulse that fills the cycle by it: the
   thrust starts δt* later and the closed loop on V̄_G ends it later (a shorter pulse moves within
   its cycle and keeps its on-time; a translation's Y and Z pairs are not moved, whose moment about
   the CG would put a torque into the derivative that the relay's limit cycle does not have; an
-  APS burn's start is not moved: the gates' burns are RCS ones by TG-5's table). Where the burn's jets fire, the DAP's merge with the attitude jets carries
-  the burn's derivative (``lgc.computer._dap_cycle``). The rendezvous's final-range derivative was
+  APS burn's start is not moved: the gates' burns are RCS ones by TG-5's table). Where the
+  burn's jets fire, the DAP's merge with the attitude jets carries the burn's derivative
+  (``lgc.computer._dap_cycle``). The rendezvous's final-range derivative was
   twice the Monte Carlo's without them (docs/performance.md, session 21).
 * **Small corrections** (chosen): below ``steer_min_dv_mps`` (1 m/s) a correction is flown by RCS
   translation along the body axes without turning (the direction of a small V̄_G wanders with
@@ -214,8 +215,8 @@ class RendezvousState:
     log_dv_mps: Array            # (N_LOG,) sensed |ΔV| of the burn
     n_log: Array
     rr_cmd_rad: Array            # (2,) designated shaft, trunnion
-    onset_shift_s: Array         # 0 in value; its derivative the burn's start time's (TG-4d), taken off its first pulse
-    onset_pending: Array         # 1 from a gate's or the braking's burn until its first pulse fires
+    onset_shift_s: Array         # 0 in value; its derivative the start time's of a gate's or the braking's burn
+                                 # until its first pulse fires (TG-4d; a constant 0 otherwise)
 
 
 def rendezvous_initial() -> RendezvousState:
@@ -227,7 +228,7 @@ def rendezvous_initial() -> RendezvousState:
         t_i_s=_f(jnp.inf), vg_mps=jnp.zeros(3), rate_cmd_radps=jnp.zeros(3), gimbal_cmd_rad=jnp.zeros(3),
         aps_on=z, burn_start_s=_f(jnp.nan), burn_dv_mps=z, total_dv_mps=z, fired=z,
         log_t_s=jnp.full(N_LOG, jnp.nan), log_dv_cmd_mps=jnp.zeros(N_LOG), log_dv_mps=jnp.zeros(N_LOG), n_log=z,
-        rr_cmd_rad=jnp.zeros(2), onset_shift_s=z, onset_pending=z)
+        rr_cmd_rad=jnp.zeros(2), onset_shift_s=z)
 
 
 # --- MC-14, MC-15 -----------------------------------------------------------------------------
@@ -391,8 +392,7 @@ def guidance_cycle(p: RendezvousParams, rs: RendezvousState, r_m, v_m, csm_r0, c
                                       lambert_target=corr_new.astype(jnp.float64),
                                       engine=jnp.where(steer_new, engine_choice(p, dv), ENGINE_RCS4),
                                       burn_start_s=_f(t_s), burn_dv_mps=_f(0.0), gimbal_cmd_rad=gimbal_rad,
-                                      onset_shift_s=jnp.where(gate_due | brake_due, shift, 0.0),
-                                      onset_pending=(gate_due | brake_due).astype(jnp.float64)), rs)
+                                      onset_shift_s=jnp.where(gate_due | brake_due, shift, 0.0)), rs)
     # V̄_G of the burn in progress (corrections: Lambert to T_I each cycle; braking and holding: v_rel)
     steering = (rs.burn == BURN_ORIENT) | (rs.burn == BURN_THRUST)
     vg = jnp.where(rs.burn == BURN_NONE, 0.0, jnp.where(rs.lambert_target > 0.5, vg_lam, v_rel))
@@ -428,14 +428,13 @@ def dap_cycle(p: RendezvousParams, rs: RendezvousState, dv_since_cycle_m, body_f
     acc = n_jets * p.rcs_thrust_n / mass_kg
     thrusting = rs.burn == BURN_THRUST
     rcs_burn = thrusting & (rs.engine != ENGINE_APS)
-    first = rs.onset_pending > 0.5
-
     def shifted(t_on):
         # TG-4d: the first pulse of a gate's or the braking's burn shortened by the start's shift
         # δt* (value 0) where it fills the cycle: a burn's thrust moved δt* later; a shorter pulse
         # moves within its cycle and keeps its on-time. A whole-frame pulse's derivative reaches the
-        # jets halved (the frame's min(on-time, dt) at its tie, sim.step), so it is given twice.
-        return t_on - jnp.where(first & (t_on >= cycle_s), 2.0 * rs.onset_shift_s, 0.0)
+        # jets halved (the frame's min(on-time, dt) at its tie, sim.step), so it is given twice. The
+        # carrier is a constant 0 after that pulse and for every other burn.
+        return t_on - jnp.where(t_on >= cycle_s, 2.0 * rs.onset_shift_s, 0.0)
 
     on = jnp.clip(along / acc, 0.0, cycle_s)
     jets_burn = mask * shifted(on) * rcs_burn
@@ -463,8 +462,7 @@ def dap_cycle(p: RendezvousParams, rs: RendezvousState, dv_since_cycle_m, body_f
     fired = (jnp.sum(jets) > 0.0) | (rs.aps_on > 0.5)
     rs = replace(rs, gimbal_cmd_rad=jnp.where(steering, gim, rs.gimbal_cmd_rad),
                  fired=jnp.maximum(rs.fired, fired.astype(jnp.float64)),
-                 onset_shift_s=jnp.where(fired, 0.0, rs.onset_shift_s),
-                 onset_pending=jnp.where(fired, 0.0, rs.onset_pending))
+                 onset_shift_s=jnp.where(fired, 0.0, rs.onset_shift_s))
     rs = _close_burn(rs, ending)
     return rs, att, jets
 
