@@ -42,13 +42,13 @@ wires them into the LGC and adds the guidance:
   its burn starts, on average over where the cycle falls, δt* = −δ(ρ − ρ_j)/ρ̇ later, and its T_I
   moves by δt* (ρ ≈ ρ_j where it acts); the pathwise derivative would hold the cycle (δT_I =
   δρ/ρ̇_D, the burn where it was). δt* rides to the burn's first pulse as a value-0 carrier
-  (``onset_shift_s``, a constant 0 after it) and shortens each +X or −X jet's pulse that fills the cycle by it: the
-  thrust starts δt* later and the closed loop on V̄_G ends it later (a shorter pulse moves within
-  its cycle and keeps its on-time; a translation's Y and Z pairs are not moved, whose moment about
-  the CG would put a torque into the derivative that the relay's limit cycle does not have; an
-  APS burn's start is not moved: the gates' burns are RCS ones by TG-5's table). Where the
-  burn's jets fire, the DAP's merge with the attitude jets carries the burn's derivative
-  (``lgc.computer._dap_cycle``). The rendezvous's final-range derivative was
+  (``onset_shift_s``, a constant 0 after it) and shortens each +X or −X jet's pulse that fills
+  the cycle by it: the thrust starts δt* later and the closed loop on V̄_G ends it later (a
+  shorter pulse moves within its cycle and keeps its on-time; a translation's Y and Z pairs are
+  not moved, whose moment about the CG would put a torque into the derivative that the relay's
+  limit cycle does not have; an APS burn's start is not moved: the gates' burns are RCS ones by
+  TG-5's table). Where the burn's jets fire, the DAP's merge with the attitude jets carries the
+  burn's derivative (``lgc.computer._dap_cycle``). The rendezvous's final-range derivative was
   twice the Monte Carlo's without them (docs/performance.md, session 21).
 * **Small corrections** (chosen): below ``steer_min_dv_mps`` (1 m/s) a correction is flown by RCS
   translation along the body axes without turning (the direction of a small V̄_G wanders with
