@@ -258,9 +258,7 @@ def test_what_the_linear_model_leaves_out_is_listed_and_a_plan_without_variables
     vs, _ = lincov.variables(_plan({"params": {"mass.descent_dry_kg": {"dist": "uniform", "low": 1990.0,
                                                                         "high": 2050.0}}}))
     assert (vs[0].mean, vs[0].sigma) == pytest.approx((2020.0, 60.0 / math.sqrt(12.0)))
-    with pytest.raises(scenario.ScenarioError, match="dispersed twice"):
-        lincov.variables(_plan({"state": {"lem.velocity_mps": {"dist": "normal", "sigma": 0.1},
-                                          "lem.velocity_mps[2]": {"dist": "normal", "sigma": 0.1}}}))
+    # (a value dispersed twice is refused when the scenario is built: tests/test_montecarlo.py)
     only_switches = {"params": {"propulsion.dps_lag_s": {"dist": "bernoulli", "probability": 0.1, "value": 0.5}}}
     scn = scenario.parse(drop(dispersions=only_switches))
     with pytest.raises(scenario.ScenarioError, match="no normal, truncated normal or uniform"):

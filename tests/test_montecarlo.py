@@ -150,6 +150,16 @@ def test_a_malfunction_with_a_probability_fails_all_its_leaves_together():
     ("params", {"imu.accel.bias_mps2[5]": {"dist": "normal", "sigma": 1.0}}, "outside the leaf"),
     ("state", {"frame": {"dist": "normal", "sigma": 1.0}}, "shared"),
     ("state", {"lem.velocity": {"dist": "normal", "sigma": 1.0}}, "lem.velocity_mps"),
+    # low = 0.5 s for a lag of 0.2 s with σ 1 ms: a window 300σ out, which erf's sampler would fill
+    # with the largest float
+    ("params", {"propulsion.dps_lag_s": {"dist": "truncated_normal", "sigma": 1e-3, "low": 0.5}}, "holds 0.0e+00"),
+    ("params", {"imu.accel.bias_mps2": {"dist": "truncated_normal", "sigma": [1e-4, 1e-4, 1e-5],
+                                        "high": [1.0, 1.0, -1e-4]}}, "(element 2)"),
+    # one value dispersed twice: the second would draw about the first (σ √2) into the same column
+    ("params", {"imu.accel.bias_mps2": {"dist": "normal", "sigma": 1e-4},
+                "imu.accel.bias_mps2[2]": {"dist": "normal", "sigma": 1e-4}}, "already does"),
+    ("params", {"imu.accel.bias_mps2[1]": {"dist": "normal", "sigma": 1e-4},
+                "imu.accel.bias_mps2": {"dist": "uniform", "half_width": 1e-4}}, "already does"),
 ])
 def test_a_bad_dispersion_path_is_refused_naming_the_field(table, entry, message):
     with pytest.raises(scenario.ScenarioError) as info:
@@ -186,6 +196,39 @@ def test_gear_verdict_uses_the_design_limits():
         bad = dict(ok, **{k: v})
         assert gear_verdict(bad) == [k] and end_reason("touchdown", bad) == "crash"
     assert gear_verdict({}) is None and end_reason("DPS propellant out", ok) == "DPS propellant out"
+    # a whole mission flies on past its landing to the end time and keeps the landing's figures:
+    # a hard landing there is a crash too; a run with no touchdown (NaN figures, none at all) is not
+    hard = dict(ok, touchdown_vertical_speed_mps=15.0 * FT)
+    assert end_reason("end time", hard) == "crash" and end_reason("end time", ok) == "end time"
+    assert end_reason("end time", {k: math.nan for k in ok}) == "end time" and end_reason("end time", {}) == "end time"
+    assert end_reason("non-finite", hard) == "non-finite"
+
+
+def test_the_reports_interval_ellipse_and_footprint_say_what_they_draw(tmp_path):
+    from matplotlib.path import Path as Polygon
+
+    from lemsim.analysis import lincov, mc_report
+
+    # Wilson at 0 and N successes: exactly 0 and 1 at the open end, the closed form at the other
+    z = 1.959963984540054
+    assert mc.wilson_interval(0, 40) == (0.0, pytest.approx(z * z / (40 + z * z)))
+    assert mc.wilson_interval(40, 40) == (pytest.approx(40 / (40 + z * z)), 1.0)
+    # the drawn 3σ curve holds 1 − exp(−9/2) = 98.9 % of a normal sample (not 99.7 %), as labelled
+    rng = np.random.default_rng(3)
+    cov = np.array([[40.0, -25.0], [-25.0, 30.0]])
+    xy = rng.multivariate_normal([5.0, -2.0], cov, 400_000)
+    inside = Polygon(mc.ellipse_points([5.0, -2.0], cov, 3.0, n=2001)).contains_points(xy).mean()
+    assert mc.ELLIPSE_COVERAGE == pytest.approx(0.98889, abs=1e-5)
+    assert abs(inside - mc.ELLIPSE_COVERAGE) < 4.5 * math.sqrt(0.0111 * 0.9889 / xy.shape[0])
+    # a mission's rows succeed by "end time": the footprint draws them (and a crash), and the
+    # map's centre is their mean even at latitude 0
+    built = _build(hop())
+    rows = [{"index": i, "end_reason": why, "touchdown_latitude_deg": 0.0, "touchdown_longitude_deg": lon}
+            for i, (why, lon) in enumerate([("end time", 0.01), ("end time", 0.03), ("crash", 0.02),
+                                            ("DPS propellant out", 0.02)])]
+    _, info = mc_report.footprint(rows, built, tmp_path, goal="end time")
+    assert info["footprint_points"] == {"end time": 2, "crash": 1, "DPS propellant out": 1}
+    assert lincov.reference_of(built, rows) == (0.0, pytest.approx(0.02))
 
 
 # --- batches ------------------------------------------------------------------------------------

@@ -69,10 +69,6 @@ class Variable:
         return f"{self.table}.{self.leaf}" + ("" if self.element is None else f"[{self.element}]")
 
 
-def _Phi(x: float) -> float:
-    return 0.5 * math.erfc(-x / math.sqrt(2.0))
-
-
 def _phi(x: float) -> float:
     return 0.0 if math.isinf(x) else math.exp(-0.5 * x * x) / math.sqrt(2.0 * math.pi)
 
@@ -81,10 +77,7 @@ def truncated_normal_moments(centre: float, sigma: float, low: float | None, hig
     """(mean, σ) of the normal (centre, σ) restricted to [low, high] (None: unbounded)."""
     a = -math.inf if low is None else (low - centre) / sigma
     b = math.inf if high is None else (high - centre) / sigma
-    if a > 0.0:                                   # both in the upper tail: Φ(b) − Φ(a) by erfc
-        z = 0.5 * (math.erfc(a / math.sqrt(2.0)) - math.erfc(b / math.sqrt(2.0)))
-    else:
-        z = _Phi(b) - _Phi(a)
+    z = disp.truncation_mass(centre, sigma, low, high)
     if not z > 0.0:
         raise ValueError(f"the truncation [{low}, {high}] holds no probability of the normal ({centre}, {sigma})")
     d = (_phi(a) - _phi(b)) / z
@@ -125,10 +118,8 @@ def _event_slots(params) -> set[str]:
 
 def variables(plan: disp.Plan) -> tuple[list[Variable], list[dict]]:
     """The plan's dispersions as scalar variables of the linear model and the excluded ones
-    (``{"name", "dist", "reason"}``). A variable dispersed twice (a whole leaf and one of its
-    elements) is refused: ``ScenarioError``."""
+    (``{"name", "dist", "reason"}``)."""
     from lemsim.sim.events import get_path
-    from lemsim.sim.scenario import ScenarioError
 
     slots = _event_slots(plan.params)
     out: list[Variable] = []
@@ -168,14 +159,7 @@ def variables(plan: disp.Plan) -> tuple[list[Variable], list[dict]]:
             else:
                 mean, sigma = _moments(e.dist, nominal, k)
             out.append(Variable(e.table, e.leaf, k, e.dist.dist, mean, sigma))
-    seen: dict[str, int] = {}
-    for v in out:
-        seen[v.wrt] = seen.get(v.wrt, 0) + 1
-    twice = [n for n, c in seen.items() if c > 1]
-    if twice:
-        raise ScenarioError(f"dispersions: {twice[0]} is dispersed twice (the whole leaf and its element); the "
-                            "linear covariance needs each variable once")
-    return out, excluded
+    return out, excluded                  # (each value once: ``dispersions.check`` refuses a second)
 
 
 def all_gaussian_like(plan: disp.Plan) -> bool:
@@ -314,8 +298,9 @@ def reference_of(built, rows=None) -> tuple[float, float] | None:
     if site is not None:
         return site
     if rows:
-        lat = np.array([float(r.get(LAT, math.nan) or math.nan) for r in rows])
-        lon = np.array([float(r.get(LON, math.nan) or math.nan) for r in rows])
+        from lemsim.analysis.montecarlo import column
+
+        lat, lon = column(rows, LAT), column(rows, LON)       # (a latitude of 0.0 is one)
         ok = np.isfinite(lat) & np.isfinite(lon)
         if ok.any():
             return float(lat[ok].mean()), float(lon[ok].mean())

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lemsim.analysis.montecarlo import ellipse_points, local_map_m, wilson_interval
+from lemsim.analysis.montecarlo import column as _col
+from lemsim.analysis.montecarlo import ELLIPSE_COVERAGE, ellipse_points, local_map_m, wilson_interval
 from lemsim.analysis.report import plt
 from lemsim.analysis.summary import GEAR_LIMITS, format_value
 from lemsim.units import FT
@@ -28,15 +29,11 @@ WORST = [("miss_m", True), ("touchdown_vertical_speed_mps", True), ("touchdown_h
          ("touchdown_tilt_deg", True), ("dps_propellant_left_kg", False)]
 
 
-def _col(rows, k):
-    return np.array([float(r[k]) if isinstance(r.get(k), (int, float)) and r.get(k) is not None else np.nan
-                     for r in rows])
-
-
-def footprint(rows, built, out: Path, lc=None) -> tuple[Path | None, dict]:
+def footprint(rows, built, out: Path, lc=None, goal: str = "touchdown") -> tuple[Path | None, dict]:
     """Touchdown points on the local map about the target (or their mean), the sample 3σ
-    ellipse, the target; crashes and other failures marked; with ``lc`` (an
-    ``analysis.lincov.LinCov``) its predicted mean and 3σ ellipse over them."""
+    ellipse, the target; every run with a touchdown point drawn, by its end reason — the
+    successes (``goal``) in blue, crashes in red, any other end (propellant out, interrupted …) in
+    orange; with ``lc`` (an ``analysis.lincov.LinCov``) its predicted mean and 3σ ellipse over them."""
     from lemsim.sim.scenario import _site_latlon_deg
 
     lat, lon = _col(rows, "touchdown_latitude_deg"), _col(rows, "touchdown_longitude_deg")
@@ -50,22 +47,26 @@ def footprint(rows, built, out: Path, lc=None) -> tuple[Path | None, dict]:
     e, nn = local_map_m(lat, lon, ref[0], ref[1], radius)
     reasons = np.array([r["end_reason"] for r in rows])
     fig, ax = plt.subplots(figsize=(7, 6.5))
-    for why, colour in (("touchdown", "tab:blue"), ("crash", "tab:red")):
+    drawn = {}
+    for why in [goal, "crash"] + sorted(set(reasons[ok]) - {goal, "crash"}):
         sel = ok & (reasons == why)
+        colour = {goal: "tab:blue", "crash": "tab:red"}.get(why, "tab:orange")
         if sel.any():
-            ax.scatter(e[sel], nn[sel], s=8, c=colour, label=f"{why} ({sel.sum()})", alpha=0.7)
+            drawn[why] = int(sel.sum())
+            ax.scatter(e[sel], nn[sel], s=8 if why == goal else 14, c=colour, alpha=0.7,
+                       marker="o" if why in (goal, "crash") else "x", label=f"{why} ({sel.sum()})")
     if ok.sum() >= 3:
         xy = np.stack([e[ok], nn[ok]])
         mean, cov = xy.mean(axis=1), np.cov(xy)
         pts = ellipse_points(mean, cov, 3.0)
-        ax.plot(pts[:, 0], pts[:, 1], "k-", lw=1.2, label="3σ ellipse (sample)")
+        ax.plot(pts[:, 0], pts[:, 1], "k-", lw=1.2, label=f"3σ ellipse (sample; {ELLIPSE_COVERAGE:.1%} of a normal)")
         info = {"footprint_mean_east_m": mean[0], "footprint_mean_north_m": mean[1],
                 "footprint_sigma_east_m": math.sqrt(cov[0, 0]), "footprint_sigma_north_m": math.sqrt(cov[1, 1])}
     fp = None if lc is None else lc.footprint(ref[0], ref[1], radius)
     if fp is not None:
         m_lc, c_lc = fp
         pts = ellipse_points(m_lc, c_lc, 3.0)
-        ax.plot(pts[:, 0], pts[:, 1], "--", c="tab:green", lw=1.6, label="3σ ellipse (linear covariance)")
+        ax.plot(pts[:, 0], pts[:, 1], "--", c="tab:green", lw=1.6, label=f"3σ ellipse (linear covariance; {ELLIPSE_COVERAGE:.1%})")
         ax.plot([m_lc[0]], [m_lc[1]], marker="+", ms=14, mew=2, c="tab:green", ls="none",
                 label="mean (linear covariance)")
         info.update({"lincov_mean_east_m": m_lc[0], "lincov_mean_north_m": m_lc[1],
@@ -83,6 +84,7 @@ def footprint(rows, built, out: Path, lc=None) -> tuple[Path | None, dict]:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+    info["footprint_points"] = drawn            # the points drawn, by end reason
     return path, info
 
 
@@ -125,11 +127,14 @@ def convergence(rows, out: Path, goal: str = "touchdown") -> Path:
     v = _col(rows, key)
     fin = np.isfinite(v)
     cnt = np.cumsum(fin)
-    s1 = np.cumsum(np.where(fin, v, 0.0))
-    s2 = np.cumsum(np.where(fin, v * v, 0.0))
+    # the sums about the first value, so that a σ small against the mean keeps its digits
+    ref = v[fin][0] if fin.any() else 0.0
+    d = np.where(fin, v - ref, 0.0)
+    s1, s2 = np.cumsum(d), np.cumsum(d * d)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = s1 / cnt
         sd = np.sqrt(np.maximum(s2 / cnt - mean ** 2, 0.0) * cnt / np.maximum(cnt - 1, 1))
+        mean = mean + ref
     axes[1].plot(k, mean, label=f"mean {key}")
     axes[1].plot(k, sd, label=f"σ {key}")
     axes[1].set_xlabel("runs")
@@ -193,7 +198,7 @@ def lincov_table(rows, lc) -> str:
 
 
 def report(rows, meta: dict, built, staging: Path, target: Path, lc=None) -> Path:
-    figs = [f for f in (footprint(rows, built, staging, lc)[0], histograms(rows, staging),
+    figs = [f for f in (footprint(rows, built, staging, lc, meta["success"])[0], histograms(rows, staging),
                         convergence(rows, staging, meta["success"]))
             if f is not None]
     lo, hi = meta["success_rate_ci95"]

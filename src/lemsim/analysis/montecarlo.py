@@ -177,6 +177,7 @@ def run_indices(built, indices, telemetry_stride: int = 0,
             s0_np = jax.device_get(s) if s0_np is None else s0_np
             final_state[i] = s0_np
     stops = stops_of(cfg)
+    mission = built.params.mission is not None          # a whole mission keeps its landing's figures
     done = 0
     while len(reason) < n and done < end_record:
         s_start = s
@@ -222,7 +223,9 @@ def run_indices(built, indices, telemetry_stride: int = 0,
                     end_np = jax.device_get(s) if end_np is None else end_np
                     final_state[i] = end_np
                 if i < len(wanted):
-                    ended_now.append(end_reason(why, _touchdown_figures(final_state[i].touchdown, i)))
+                    # the touchdown's figures where the row will have them (summary.summarize)
+                    td = _touchdown_figures(final_state[i].touchdown, i) if why == "touchdown" or mission else {}
+                    ended_now.append(end_reason(why, td))
         done += m
         if progress is not None and ended_now:
             progress(ended_now)
@@ -392,7 +395,16 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tup
     den = 1.0 + z * z / n
     centre = (ph + z * z / (2 * n)) / den
     half = z / den * math.sqrt(ph * (1.0 - ph) / n + z * z / (4 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # at 0 and n successes the bound is exactly 0 and 1 (the formula leaves a rounding residue)
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == n else min(1.0, centre + half)
+    return lo, hi
+
+
+def column(rows: list[dict], key: str) -> np.ndarray:
+    """Column ``key`` of runs.parquet rows as floats: NaN where a row lacks it or holds a
+    non-number (None, a string)."""
+    return np.array([float(r[key]) if isinstance(r.get(key), (int, float)) else np.nan for r in rows])
 
 
 def local_map_m(lat_deg, lon_deg, lat0_deg: float, lon0_deg: float, radius_m: float):
@@ -404,8 +416,14 @@ def local_map_m(lat_deg, lon_deg, lat0_deg: float, lon0_deg: float, radius_m: fl
     return radius_m * dlon * math.cos(la0), radius_m * (lat - la0)
 
 
+#: the share of a 2-D normal inside its 3σ ellipse (Mahalanobis distance 3): 1 − exp(−9/2),
+#: 98.9 % — not the 99.7 % of ±3σ on one axis
+ELLIPSE_COVERAGE = 1.0 - math.exp(-4.5)
+
+
 def ellipse_points(mean, cov, k: float = 3.0, n: int = 181):
-    """Points of the k-σ ellipse of a 2-D covariance."""
+    """Points of the k-σ ellipse of a 2-D covariance (Mahalanobis distance k: it holds
+    1 − exp(−k²/2) of a normal, ``ELLIPSE_COVERAGE`` at k = 3)."""
     w, v = np.linalg.eigh(np.asarray(cov, float))
     t = np.linspace(0.0, 2 * np.pi, n)
     circle = np.stack([np.cos(t), np.sin(t)])

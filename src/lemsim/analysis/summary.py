@@ -41,9 +41,14 @@ def gear_verdict(summary: dict) -> list[str] | None:
 
 def end_reason(run_reason: str, summary: dict) -> str:
     """A run's end reason with the gear verdict: a touchdown outside the gear's limits is a
-    ``"crash"``; otherwise the run's own (``touchdown``, ``DPS propellant out``, ``end time``,
-    ``non-finite``, ``interrupted``)."""
-    if run_reason == "touchdown" and gear_verdict(summary):
+    ``"crash"`` — where the run stopped at it, and where it flew on to its end time after it (a
+    whole mission keeps its landing's figures); otherwise the run's own (``touchdown``, ``DPS
+    propellant out``, ``end time``, ``non-finite``, ``interrupted``)."""
+    verdict = gear_verdict(summary)
+    if not verdict:
+        return run_reason
+    landed = all(math.isfinite(float(summary[k])) for k in GEAR_LIMITS)   # a touchdown took place
+    if run_reason == "touchdown" or (run_reason == "end time" and landed):
         return "crash"
     return run_reason
 

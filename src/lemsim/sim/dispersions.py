@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import re
 import zlib
 from typing import Literal
@@ -65,8 +66,10 @@ class Dispersion(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     dist: Literal["normal", "truncated_normal", "uniform", "bernoulli"] = Field(
-        description="normal: centre + σ N(0,1); truncated_normal: that, within [low, high]; uniform: on "
-                    "[low, high] or centre ± half_width; bernoulli: value with probability, else nominal.")
+        description="normal: centre + σ N(0,1); truncated_normal: that, within [low, high] (a window "
+                    "holding at least 1e-9 of the normal); uniform: on [low, high] or centre ± half_width; "
+                    "bernoulli: value with probability, else nominal. Each value once: a leaf or its "
+                    "elements, not both.")
     mean: Number | None = Field(None, description="Centre (default: the scenario's nominal value).")
     sigma: Number | None = Field(None, description="Standard deviation (normal, truncated_normal), ≥ 0.")
     low: Number | None = Field(None, description="Lower bound (truncated_normal, uniform), absolute.")
@@ -178,6 +181,26 @@ def _error(field: str, msg: str):
     return ScenarioError(f"dispersions.{field}: {msg}")
 
 
+def _check_window(field: str, d: Dispersion, nominal: np.ndarray, element: int | None) -> None:
+    """Refuse a truncated normal whose [low, high] holds less than ``MIN_WINDOW_PROBABILITY`` of
+    the normal it truncates (for each element of a list)."""
+    size = 1 if element is not None else int(np.size(nominal))
+    at = lambda v, k: None if v is None else float(np.broadcast_to(np.asarray(v, float), (size,))[k])  # noqa: E731
+    centres = np.broadcast_to(np.asarray(nominal, float).reshape(-1)[element] if element is not None
+                              else np.asarray(nominal, float).reshape(-1), (size,))
+    for k in range(size):
+        c = at(d.mean, k) if d.mean is not None else float(centres[k])
+        s, lo, hi = at(d.sigma, k), at(d.low, k), at(d.high, k)
+        mass = truncation_mass(c, s, lo, hi)
+        if not mass >= MIN_WINDOW_PROBABILITY:
+            where = "" if size == 1 else f" (element {k})"
+            a = "-inf" if lo is None else f"{(lo - c) / s:+.1f}σ"
+            b = "+inf" if hi is None else f"{(hi - c) / s:+.1f}σ"
+            raise _error(field, f"the window [{lo}, {hi}]{where} holds {mass:.1e} of the normal about "
+                                f"{c:g} with σ {s:g} ({a} to {b}); a truncated normal's window must "
+                                f"hold at least {MIN_WINDOW_PROBABILITY:g} (low and high are absolute values)")
+
+
 def check(section: DispersionsSection | None, params, state) -> tuple[Entry, ...]:
     """The dispersions checked against the built scenario: every path names a float leaf (an
     unknown one is refused with "did you mean"), every list fits the leaf's size, and no shared
@@ -215,6 +238,15 @@ def check(section: DispersionsSection | None, params, state) -> tuple[Entry, ...
                     raise _error(f"{field}.{name}", f"has {np.size(v)} values; the leaf {leaf} has shape {drawn}")
             if dist.dist == "uniform" and dist.half_width is None and dist.mean is not None:
                 raise _error(f"{field}.mean", "a uniform on [low, high] takes no mean")
+            if dist.dist == "truncated_normal":
+                _check_window(field, dist, value, element)
+            # one draw per value: a leaf and one of its elements, or an element twice, would draw
+            # the second about the first and write one runs.parquet column twice
+            for e in out:
+                if (e.table, e.leaf) == (table, leaf) and (e.element is None or element is None
+                                                           or e.element == element):
+                    raise _error(field, f"disperses what {e.name} already does "
+                                        "(a leaf and its elements each once)")
             out.append(Entry(table, leaf, element, dist, tuple(value.shape)))
     if section.malfunctions:
         from lemsim.sim import malfunctions as malf
@@ -229,6 +261,25 @@ def check(section: DispersionsSection | None, params, state) -> tuple[Entry, ...
                 raise _error(f"malfunctions.{name}", str(exc.args[0])) from None
             out.append(Entry("malfunction", m.name, None, Dispersion(dist="bernoulli", probability=prob), ()))
     return tuple(out)
+
+
+#: the least probability a truncated normal's window may hold (a window from about 6σ out):
+#: less is refused as a mistake. It also keeps the draws sound: ``jax.random.truncated_normal``
+#: maps a uniform through erf, whose values next to ±1 are 2e-16 apart, so it resolves a window
+#: holding P to about 2e-16/P of it (here 2e-7); a window from 7.5σ out (P ≈ 3e-14) collapses
+#: onto a few hundred values and the largest float
+MIN_WINDOW_PROBABILITY = 1e-9
+
+
+def truncation_mass(centre: float, sigma: float, low: float | None, high: float | None) -> float:
+    """Φ(b) − Φ(a): the probability the normal (centre, σ) puts in [low, high] (None: unbounded),
+    by erfc on the side of the window's tail, so that a window far out in either tail keeps its
+    relative precision."""
+    a = -math.inf if low is None else (low - centre) / sigma
+    b = math.inf if high is None else (high - centre) / sigma
+    if a > 0.0:                                   # in the upper tail: Q(a) − Q(b)
+        return 0.5 * (math.erfc(a / math.sqrt(2.0)) - math.erfc(b / math.sqrt(2.0)))
+    return 0.5 * (math.erfc(-b / math.sqrt(2.0)) - math.erfc(-a / math.sqrt(2.0)))
 
 
 def _draw(d: Dispersion, key, nominal):
