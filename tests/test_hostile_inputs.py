@@ -432,3 +432,18 @@ def test_builtin_scenarios_use_tables_not_inline_tables():
     for n, raw in TEXTS.items():
         code = "\n".join(line.split("#", 1)[0] for line in raw.decode().splitlines())
         assert "= {" not in code, n
+
+
+@pytest.mark.parametrize("params, field", [
+    ({"n_corrections": 5.0}, "n_corrections"),              # a fifth correction has no slot: it fired at once
+    ({"n_corrections": 1.5}, "n_corrections"),
+    ({"correction_delays_s": [1700.0, 900.0, float("inf"), float("inf")]}, "correction_delays_s"),
+    ({"gates_m": [3000.0, 8000.0, 1000.0]}, "gates_m"),
+    ({"gates_m": [8000.0, float("inf"), 1000.0]}, "gates_m"),
+    ({"gate_rates_mps": [-20.0, 10.0, 4.0]}, "gate_rates_mps"),   # read as 1 m/s: T_I 8,000 s away
+])
+def test_rendezvous_pad_loads_program_3_cannot_fly_are_refused_naming_the_field(params, field):
+    d = copy.deepcopy(BUILTIN["rendezvous"])
+    d["lgc"]["rendezvous_params"] = {**d["lgc"].get("rendezvous_params", {}), **params}
+    msg = _refused(d)
+    assert f"lgc.rendezvous_params.{field}" in msg, msg

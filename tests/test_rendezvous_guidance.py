@@ -8,6 +8,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from lemsim.lgc import rendezvous as rdv
 from lemsim.pytree import replace
@@ -228,3 +229,63 @@ def test_a_gates_burn_start_and_intercept_time_move_with_the_crossing_on_average
     assert on.sum() == 4 and np.all(j1[on] == 0.1) and np.all(j2[on] == 0.1)        # full pulses
     np.testing.assert_allclose(dj1[on], -2.0 * mean_t, rtol=2e-3)
     assert np.all(dj1[~on] == 0.0) and np.all(dj2 == 0.0)
+
+
+def test_the_terminal_filter_applies_its_held_biases_and_estimates_them_no_more():
+    """TG-1, TG-3: reduced, the filter keeps the biases "held constant at their value at terminal
+    initiation" — still taken out of the readings, no longer estimated. A reading with +20 m of
+    range bias, read with that bias held, leaves the residuals 0 and the state where it is; with
+    0 held, the range residual is the 20 m and the update moves the state along the line of sight.
+    (The reading is formed here from the radar's pointing angles of the true line of sight.)"""
+    from lemsim.lgc import estimator as est
+    from lemsim.lgc.hardware import RrLgcReading
+    from lemsim.sensors.rendezvous_radar import pointing_angles
+
+    p = rdv.RendezvousParams.default()
+    r = jnp.array([1.80e6, 0.2e6, 0.0])
+    v = jnp.array([-180.0, 1620.0, 0.0])
+    cr, cv = r + jnp.array([3000.0, 4000.0, 500.0]), v + jnp.array([-3.0, -5.0, 0.2])
+    rho = cr - r
+    rng = float(jnp.linalg.norm(rho))
+    shaft, trunnion = pointing_angles(rho)             # body = platform = M axes here
+    reading = RrLgcReading(range_m=jnp.asarray(rng + 20.0), range_rate_mps=jnp.asarray(float(rho @ (cv - v)) / rng),
+                           shaft_rad=shaft, trunnion_rad=trunnion, data_good=jnp.asarray(1.0), fresh=jnp.asarray(1.0))
+    eye = jnp.eye(3)
+    cov = jnp.diag(jnp.array([1e4] * 3 + [1.0] * 3 + [0.0] * 3))      # reduced: no bias covariance
+    out = {}
+    for held in (20.0, 0.0):
+        x = jnp.concatenate([r, v, jnp.array([held, 0.0, 0.0])])
+        rs = replace(rdv.rendezvous_initial(), stage=jnp.asarray(2.0), reduced=jnp.asarray(1.0),
+                     last_obs_s=jnp.asarray(0.0), est=est.EstimatorState(x=x, cov=cov))
+        new, r_new, _ = rdv.observe(p, rs, r, v, cr, cv, eye, eye, reading, 60.0)
+        out[held] = (np.asarray(new.residuals), np.asarray(r_new - r), np.asarray(new.est.x[6:]))
+    res, dr, bias = out[20.0]
+    np.testing.assert_allclose(res, 0.0, atol=1e-6)
+    np.testing.assert_allclose(dr, 0.0, atol=1e-6)
+    np.testing.assert_array_equal(bias, [20.0, 0.0, 0.0])            # held, not estimated
+    res, dr, bias = out[0.0]
+    assert res[0] == pytest.approx(20.0, abs=1e-6)
+    los = np.asarray(rho) / rng
+    assert np.linalg.norm(dr) > 1.0 and abs(dr @ los) / np.linalg.norm(dr) > 0.99   # moved along the LOS
+    assert float(dr @ los) < 0.0                                      # away from the CSM: range read long
+    np.testing.assert_array_equal(bias, [0.0, 0.0, 0.0])
+
+
+def test_an_unused_inf_gate_never_fires():
+    """TG-4's gates "inf: unused": with the third gate inf, the LEM closing inside 1,000 m and
+    down to 500 m (above the braking range) passes no gate and starts no burn (``range <= inf``
+    was always true: the gate fired with T_I = t and at 500 m commanded a 1,133 m/s APS burn)."""
+    p = replace(rdv.RendezvousParams.default(), gates_m=jnp.array([8000.0, 3000.0, jnp.inf]),
+                gate_rates_mps=jnp.array([20.0, 10.0, jnp.inf]))
+    r_c = RADIUS_M + 111_000.0
+    csm_r0, csm_v0 = jnp.asarray([r_c, 0.0, 0.0]), jnp.asarray([0.0, math.sqrt(MU_M3PS2 / r_c), 0.0])
+    t_s = 5000.0
+    for rho in (2500.0, 500.0):
+        rs0 = replace(rdv.rendezvous_initial(), stage=jnp.asarray(rdv.STAGE_TERMINAL), reduced=jnp.asarray(1.0),
+                      next_correction=jnp.asarray(2.0), start_s=jnp.asarray(0.0), t_i_s=jnp.asarray(6000.0),
+                      gate=jnp.asarray(2.0))
+        out = rdv.guidance_cycle(p, rs0, csm_r0 - jnp.asarray([0.0, rho, 0.0]), csm_v0 + jnp.asarray([0.0, 5.0, 0.0]),
+                                 csm_r0, csm_v0, jnp.asarray(t_s), jnp.asarray([0.0, 0.0, 1.0]), jnp.eye(3),
+                                 jnp.eye(3), jnp.zeros(3), jnp.asarray(t_s), jnp.asarray(MU_M3PS2))
+        assert float(out.gate) == 2.0 and float(out.burn) == 0.0, rho
+        assert float(out.t_i_s) == 6000.0, rho

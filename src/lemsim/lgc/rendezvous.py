@@ -219,6 +219,32 @@ class RendezvousState:
                                  # until its first pulse fires (TG-4d; a constant 0 otherwise)
 
 
+def pad_load_problems(p: RendezvousParams) -> list[tuple[str, str]]:
+    """``(field, why)`` for each pad load program 3 cannot fly as meant (the scenario refuses
+    them): a schedule of more corrections than its slots, delays that are not ascending, range
+    gates not descending or not positive (inf: unused), a desired closing rate that is not a
+    positive speed."""
+    out = []
+    n = float(p.n_corrections)
+    if not (0.0 <= n <= N_CORRECTIONS and n == round(n)):
+        out.append(("n_corrections", f"must be a whole number from 0 to {N_CORRECTIONS} (got {n:g})"))
+    else:
+        d = np.asarray(p.correction_delays_s, float)[:int(n)]
+        if not (np.all(np.isfinite(d)) and np.all(d >= 0.0) and np.all(np.diff(d) > 0.0)):
+            out.append(("correction_delays_s", f"the first {int(n)} (n_corrections) must be finite, ≥ 0 and "
+                                               f"ascending (got {d.tolist()})"))
+    g = np.asarray(p.gates_m, float)
+    used = g[np.isfinite(g)]
+    if np.any(g <= 0.0) or np.any(np.diff(used) >= 0.0) or not np.all(np.isfinite(g[:used.size])):
+        out.append(("gates_m", f"the used gates must be positive and descending, the unused ones inf after "
+                               f"them (got {g.tolist()})"))
+    rates = np.asarray(p.gate_rates_mps, float)[np.isfinite(g)]
+    if np.any(~(rates > 0.0)):
+        out.append(("gate_rates_mps", f"a desired closing rate is a positive speed, one per used gate "
+                                      f"(got {np.asarray(p.gate_rates_mps, float).tolist()})"))
+    return out
+
+
 def rendezvous_initial() -> RendezvousState:
     z = _f(0.0)
     return RendezvousState(
@@ -303,9 +329,10 @@ def observe(p: RendezvousParams, rs: RendezvousState, r_m, v_m, csm_r_m, csm_v_m
     x_pred = jnp.concatenate([matvec3(refsmmat, r_m), matvec3(refsmmat, v_m), rs.est.x[6:]])
     prior = est_mod.EstimatorState(x=x_pred, cov=est_mod._sym(cov))
     z, good = est_mod.rr_measurements(rr, platform_from_body)
-    bias_on = pe.bias_on * (1.0 - rs.reduced)
+    # the biases stay applied in the reduced filter (TG-3 "held constant at their value at terminal
+    # initiation", or zeroed there): their rows and columns of E are 0, so they are no longer estimated
     mset = jnp.where(rs.reduced > 0.5, p.terminal_measurement_set, pe.measurement_set)
-    pe_now = replace(pe, bias_on=bias_on, measurement_set=mset)
+    pe_now = replace(pe, measurement_set=mset)
     post, info = est_mod.update(pe_now, prior, matvec3(refsmmat, csm_r_m), matvec3(refsmmat, csm_v_m), z, good)
     # the reduced filter: the bias rows and columns stay 0 (no bias states)
     post = replace(post, cov=post.cov * keep[:, None] * keep[None, :])
@@ -365,7 +392,8 @@ def guidance_cycle(p: RendezvousParams, rs: RendezvousState, r_m, v_m, csm_r0, c
     gate_r = jnp.sum(jnp.where(jnp.arange(N_GATES) == gidx, p.gates_m, 0.0))
     gate_rate = jnp.sum(jnp.where(jnp.arange(N_GATES) == gidx, p.gate_rates_mps, 0.0))
     gate_rate = jnp.where(gate_rate > 0.0, gate_rate, 1.0)       # past the last gate: unused
-    gate_due = coasting & (rs.stage == STAGE_TERMINAL) & (gidx < N_GATES) & (rng <= gate_r) & (rng > p.brake_range_m)
+    gate_due = coasting & (rs.stage == STAGE_TERMINAL) & (gidx < N_GATES) & jnp.isfinite(gate_r) & (rng <= gate_r) \
+        & (rng > p.brake_range_m)
     brake_due = coasting & (rs.stage == STAGE_TERMINAL) & (rng <= p.brake_range_m)
     sk_due = coasting & (rs.stage == STAGE_STATIONKEEP) & (jnp.sqrt(dot3(v_rel, v_rel)) > p.stationkeep_deadband_mps)
     # TG-4d (derivative model, values bit for bit): a gate or the braking range is acted on at the

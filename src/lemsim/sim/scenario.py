@@ -995,6 +995,8 @@ def _lgc_params(scn, rotation, mp, r, vel, csm_r=None, csm_v=None):
                      intercept_time_s=f(np.inf if sec.intercept_time_s is None else sec.intercept_time_s),
                      start_time_s=f(0.0 if sec.program == "rendezvous" else np.inf))
         rp = set_params(rp, sec.rendezvous_params, "lgc.rendezvous_params")
+        for field, why in rdv.pad_load_problems(rp):
+            raise ScenarioError(f"lgc.rendezvous_params.{field}: {why}")
         lp = replace(lp, rendezvous=rp)
     if scn.mission is not None and sec.program == "descent":     # touchdown to lift-off (lgc/surface.py)
         from lemsim.lgc.surface import SurfaceParams
