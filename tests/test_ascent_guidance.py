@@ -6,6 +6,7 @@ and the lemsim PIPA model's 1 cm/s quantisation, the double-integrator closed fo
 linear-in-T_GO law, and a simulated APS tail-off.
 """
 
+import dataclasses
 import math
 
 import jax
@@ -109,6 +110,10 @@ def test_fit_flags_degenerate_data():
     fit = ascent.fit_exhaust_velocity_and_tau(np.array([1.0, 2.0, 3.0]), np.ones(3), np.array([3.0, 2.9, 2.8]),
                                              np.ones(3), 3.0)
     assert float(fit.ok) == 0.0
+    # an ideal rocket's samples read 10 s past its burn-out: τ < 0 is no fit (nor a thrust acceleration)
+    tmid, dts, dv = _ideal_samples(100.0, 160.0, 2.0, TAU)
+    fit = ascent.fit_exhaust_velocity_and_tau(tmid, dts, dv, np.ones(len(tmid)), TAU + 10.0)
+    assert float(fit.ok) == 0.0 and float(fit.thrust_accel_mps2) == 0.0 and float(fit.tau_s) == 0.0
 
 
 # --- N-44 … N-46, N-50 ------------------------------------------------------------------------------
@@ -212,3 +217,24 @@ def test_free_flight_time_and_velocity_to_be_gained():
     np.testing.assert_allclose(np.asarray(ascent.velocity_to_be_gained(v + g * T, v, g, T)), 0.0, atol=1e-12)
     vg = np.asarray(ascent.velocity_to_be_gained(np.array([1700.0, 0.0, 0.0]), v, g, T))
     np.testing.assert_allclose(vg, np.array([1700.0, 0.0, 0.0]) - v - g * T, atol=1e-12)
+
+
+def test_the_fit_takes_its_samples_cycle_length():
+    """N-43 in the guidance: each sample is the ΔV of one LGC cycle of round(2 s/dt)·dt — 1.875 s
+    at a 1.6-Hz base rate. Sampled by ``ascent_fit_sample`` over such cycles of an ideal rocket,
+    the cycle's V_e, τ and A_T are the rocket's (read as 2-s samples they were 6 % off)."""
+    p = ascent.AscentParams.default()
+    h = 1.875
+    st = ascent.ascent_initial()
+    st = dataclasses.replace(st, phase=jnp.asarray(float(ascent.ASC_STEERING)), rise_end_s=jnp.asarray(0.0))
+    t_now = 100.0
+    for k in range(30):
+        t = 40.0 + (k + 1) * h
+        dv = VE * math.log((TAU - (t - h)) / (TAU - t))
+        st = ascent.ascent_fit_sample(st, jnp.asarray(t), jnp.asarray(dv), h, jnp.asarray(1.0))
+        t_now = t
+    ve, tau, a_t, use = ascent._rocket_now(p, st, 2700.0, jnp.asarray(t_now), h)
+    assert float(use) == 1.0
+    assert float(ve) == pytest.approx(VE, rel=1e-9)
+    assert float(tau) == pytest.approx(TAU - t_now, rel=1e-9)
+    assert float(a_t) == pytest.approx(VE / (TAU - t_now), rel=1e-9)

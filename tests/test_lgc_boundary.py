@@ -15,6 +15,7 @@ import inspect
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from lemsim.lgc import computer
 from lemsim.lgc.hardware import CrewInputs, Discretes, LgcInputs, LrReading, RrLgcReading
@@ -106,3 +107,34 @@ def test_the_lgc_mixes_the_altitude_the_radar_reports_not_the_truth():
     assert abs(dh1 - dh_expected) < 1e-6, (dh1, dh_expected)
     assert dh_expected > 50.0                  # a longer range: the LEM is higher than the LGC thinks
     assert abs(wh - float(altitude_weight(8000.0, p.lgc.mixing))) < 1e-12
+
+
+def test_the_lgc_books_a_burn_that_cut_off_between_its_cycles():
+    """The LGC's mass bookkeeping (issue 8): a cycle books its sensed ΔV to the engine commanded
+    on in some frame since the last cycle, by the rocket equation m e^(−ΔV/V_e). An APS cut-off
+    1 s after a cycle leaves the command 0 at the next one, but the frames before it latched the
+    burn: the cycle still books the ΔV (the command alone would have dropped 1 s of thrust and the
+    tail-off, ≈ 0.2 % of the mass), and starts the next interval's latch from 0."""
+    p = computer.LgcParams.default()
+    r = np.array([float(p.nav.site_radius_m) + 18_000.0, 0.0, 0.0])
+    v = np.array([0.0, 1670.0, 2.0])
+    eye = np.eye(3)
+    ls = computer.lgc_initial(p, r, v, eye, jnp.zeros(3), eye, 2700.0)
+    ls = dataclasses.replace(ls, aps_cmd=jnp.asarray(1.0), stage_cmd=jnp.asarray(1.0))
+    frame = jax.jit(lambda ls_, k: computer.lgc_frame(p, ls_, LgcInputs(
+        time_s=k * 0.05, pipa_counts=jnp.zeros(3), cdu_counts=jnp.zeros(3), lr=LrReading.none(),
+        crew=CrewInputs.none(), discretes=Discretes.none()), k, 0.05, jnp.eye(3)))
+    ls = frame(ls, jnp.asarray(1, jnp.int64))                       # a frame between cycles, APS on
+    assert float(ls.aps_burned) == 1.0 and float(ls.dps_burned) == 0.0
+    ls = dataclasses.replace(ls, aps_cmd=jnp.asarray(0.0))          # cut off 1 s later
+    ls = frame(ls, jnp.asarray(21, jnp.int64))
+    assert float(ls.aps_burned) == 1.0                              # held until the cycle books it
+    dv = 1.2 * 15_570.0 / 2700.0                                    # 1 s of APS and its tail-off
+    counts = jnp.array([round(dv / float(p.nav.pulse_mps)), 0.0, 0.0])
+    inp = LgcInputs(time_s=jnp.asarray(2.0), pipa_counts=counts, cdu_counts=jnp.zeros(3), lr=LrReading.none(),
+                    crew=CrewInputs.none(), discretes=Discretes.none())
+    out = jax.jit(computer._lgc_cycle)(p, ls, inp, jnp.eye(3), jnp.asarray(40, jnp.int64), jnp.asarray(2.0))
+    dv_counted = float(counts[0]) * float(p.nav.pulse_mps)
+    expected = 2700.0 * np.exp(-dv_counted / float(p.ascent.aps_exhaust_velocity_mps))
+    assert float(out.mass_kg) == pytest.approx(expected, rel=1e-12) and 2700.0 - expected > 5.0
+    assert float(out.aps_burned) == 0.0 and float(out.dps_burned) == 0.0

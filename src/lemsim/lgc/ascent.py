@@ -176,7 +176,8 @@ def fit_exhaust_velocity_and_tau(t_mid_s, dt_s, dv_mps, weight, t_now_s, passes:
     c_now = cm + beta * (_f64(t_now_s) - tm)
     ve = -1.0 / beta
     tau = ve * c_now
-    tau_s = jnp.where(ok & (tau > 0.0), tau, 1.0)
+    ok = ok & (tau > 0.0)                   # a τ ≤ 0 (past the fitted burn-out) is no fit
+    tau_s = jnp.where(ok, tau, 1.0)
     return RocketFit(ve_mps=jnp.where(ok, ve, 0.0), tau_s=jnp.where(ok, tau, 0.0),
                      thrust_accel_mps2=jnp.where(ok, ve / tau_s, 0.0), ok=ok.astype(jnp.float64))
 
@@ -424,14 +425,15 @@ def liftoff_time(p: AscentParams, st: AscentState):
     return jnp.where(jnp.isnan(st.planned_liftoff_s), p.ignition_time_s, st.planned_liftoff_s)
 
 
-def _rocket_now(p: AscentParams, st: AscentState, mass_kg, t_s):
-    """(V_e, τ, A_T, fit ok) for this cycle: the N-43 fit when it is in and well posed, else the
-    pre-loaded engine values with the LGC's mass (τ = V_e m/F)."""
+def _rocket_now(p: AscentParams, st: AscentState, mass_kg, t_s, dt_cycle):
+    """(V_e, τ, A_T, fit ok) for this cycle: the N-43 fit when it is in and well posed (each sample
+    the ΔV of one cycle of ``dt_cycle``, ``ascent_fit_sample``), else the pre-loaded engine values
+    with the LGC's mass (τ = V_e m/F)."""
     aps = st.engine == ENGINE_APS
     thrust = jnp.where(aps, p.aps_thrust_n, p.dps_thrust_n)
     ve0 = jnp.where(aps, p.aps_exhaust_velocity_mps, p.dps_exhaust_velocity_mps)
     tau0 = ve0 * mass_kg / thrust
-    fit = fit_exhaust_velocity_and_tau(st.fit_t_s, jnp.full(FIT_SLOTS, 2.0), st.fit_dv_mps, st.fit_w, t_s)
+    fit = fit_exhaust_velocity_and_tau(st.fit_t_s, jnp.full(FIT_SLOTS, dt_cycle), st.fit_dv_mps, st.fit_w, t_s)
     use = (p.use_fit > 0.5) & (fit.ok > 0.5) & (st.fit_count >= p.fit_min_samples) & (fit.tau_s > 0.0) \
         & (fit.ve_mps > 0.0)
     ve = jnp.where(use, fit.ve_mps, ve0)
@@ -464,7 +466,7 @@ def ascent_guidance(p: AscentParams, st: AscentState, r, v, gravity_fn, mu, site
     """
     from lemsim.lgc.lambert import lambert
     active = (st.phase >= ASC_VERTICAL_RISE) & (st.phase < ASC_CUTOFF)
-    ve, tau, a_t, fit_use = _rocket_now(p, st, mass_kg, t_s)
+    ve, tau, a_t, fit_use = _rocket_now(p, st, mass_kg, t_s, dt_cycle)
     n = _unit(p.plane_normal_m)
     r_p = r - dot3(r, n) * n
     x = _unit(r_p)

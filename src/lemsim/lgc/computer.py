@@ -234,6 +234,7 @@ class LgcState:
     dps_control: Array             # 0/1: the LGC holds the DPS (from ignition on)
     throttle_cmd: Array            # held DPS throttle fraction
     engine_on: Array               # held 0/1
+    dps_burned: Array              # 0/1: the DPS commanded on in some frame since the last 2-s cycle
     att_cmd_body_from_m: Array     # (3, 3) held DAP attitude command
     jets_s: Array                  # (16,) this frame's DAP on-time requests
     gimbal_cmd_rad: Array          # (2,) DAP trim command
@@ -254,6 +255,7 @@ class LgcState:
     doi: di.DoiState
     ascent: asc_g.AscentState      # the ascent program (sheet N)
     aps_cmd: Array                 # 0/1: the LGC commands the APS on (ascent program)
+    aps_burned: Array              # 0/1: the APS commanded on in some frame since the last 2-s cycle
     aps_level: Array               # the APS thrust fraction the LGC assumes after the last command (DAP-8)
     aps_mean: Array                # ... and its mean over the present frame, for the DAP's feed-forward
     stage_cmd: Array               # 0/1: the LGC has fired the staging (lift-off, ABORT STAGE)
@@ -300,12 +302,12 @@ def lgc_initial(p: LgcParams, position_m, velocity_mps, body_from_m, pipa_counts
                     dap=dap_initial(body_from_m), rod=rod_initial(0.0), rod_active=z, redesignated=z,
                     pdi_time_s=_f(jnp.nan), cannot_land=z, pdi_central_angle_rad=pdi_central_angle(_f(refsmmat) @ r),
                     dps_control=z,
-                    throttle_cmd=z, engine_on=z, att_cmd_body_from_m=_f(body_from_m),
+                    throttle_cmd=z, engine_on=z, dps_burned=z, att_cmd_body_from_m=_f(body_from_m),
                     jets_s=jnp.zeros(16), gimbal_cmd_rad=jnp.zeros(2), mass_kg=_f(mass_kg), cg_m=cg,
                     inertia_kgm2=inertia, altitude_m=disp.altitude_m, altitude_rate_mps=disp.altitude_rate_mps,
                     lpd_angle_rad=z, lpd_azimuth_rad=z, tgo_s=z, delta_h_m=z, lr_altitude_m=z, lr_altitude_good=z,
                     lr_velocity_good=z, w_h=z, w_v=z, doi=di.doi_initial(_f(body_from_m)[0]),
-                    ascent=asc_g.ascent_initial(_f(body_from_m)[0]), aps_cmd=z, aps_level=z, aps_mean=z, stage_cmd=z,
+                    ascent=asc_g.ascent_initial(_f(body_from_m)[0]), aps_cmd=z, aps_burned=z, aps_level=z, aps_mean=z, stage_cmd=z,
                     attitude_hold=z, alarms=al.AlarmState.initial(), program=_f(p.program))
 
 
@@ -355,9 +357,11 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
     nav_new = replace(nav_new, pipa_counts=_f(inp.pipa_counts))
     nav = tree_where(frame > 0, nav_new, ls.nav)
     dv_sensed = jnp.linalg.norm(nav.delta_v_mps) * (frame > 0)
-    mass = jnp.where(ls.engine_on > 0.5, ls.mass_kg * jnp.exp(-dv_sensed / p.dps_exhaust_velocity_mps),
+    # the cycle's ΔV is booked to the engine commanded on in some frame of it (a cut-off between
+    # cycles leaves the command 0 here, but the burn up to it and the tail-off were in this ΔV)
+    mass = jnp.where(ls.dps_burned > 0.5, ls.mass_kg * jnp.exp(-dv_sensed / p.dps_exhaust_velocity_mps),
                      ls.mass_kg)
-    mass = jnp.where(ls.aps_cmd > 0.5, ls.mass_kg * jnp.exp(-dv_sensed / p.ascent.aps_exhaust_velocity_mps), mass)
+    mass = jnp.where(ls.aps_burned > 0.5, ls.mass_kg * jnp.exp(-dv_sensed / p.ascent.aps_exhaust_velocity_mps), mass)
     cg, inertia = _mass_estimates(p, mass, ls.stage_cmd)
     g_est = lgc_body_from_m(counts_to_angle(inp.cdu_counts), refsmmat)
     gs = ls.guidance
@@ -466,7 +470,7 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
         new = sfc.surface_cycle(p, new, t, g_est)
     if p.rendezvous is not None:                 # static: program 3 loaded
         new = _rendezvous_cycle(p, new, inp, refsmmat, g_est, dv_sensed)
-    return new
+    return replace(new, dps_burned=_f(0.0), aps_burned=_f(0.0))   # booked: the next cycle's from here
 
 
 PROGRAM_RENDEZVOUS = 3.0
@@ -706,7 +710,9 @@ def lgc_after_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, frame, dt, refsm
         # DAP-8's assumed thrust after the frame's final command (the ascent program's too: with
         # program 3 loaded the ascent branch leaves it to here)
         ls = replace(ls, aps_level=aps_thrust_model(p, ls.aps_level, ls.aps_cmd, dt)[0])
-    return ls
+    # the engines commanded in this frame, for the next cycle's mass bookkeeping
+    return replace(ls, dps_burned=jnp.maximum(ls.dps_burned, ls.engine_on),
+                   aps_burned=jnp.maximum(ls.aps_burned, ls.aps_cmd))
 
 
 def aps_thrust_model(p: LgcParams, level, command, dt):
