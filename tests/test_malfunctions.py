@@ -666,3 +666,30 @@ def test_every_entry_is_checked():
     """Runs last (pytest keeps file order): every catalogue entry had its effect checked above."""
     missing = sorted(set(M.BY_NAME) - CHECKED)
     assert not missing, f"entries without an effect check: {missing}"
+
+
+def test_removing_one_of_two_malfunctions_that_share_a_leaf_keeps_the_other(built):
+    """The CDU entries share their fail flag and offsets: with the inner CDU's cos loss and its
+    read-counter failure both inserted, removing the read-counter failure keeps the cos loss's
+    B52 and its offset π (restoring every leaf of the removed one would have cleared B52, and with
+    it the cos loss, which acts only while B52 is 1: pgns/cdu.py); removing the cos loss too
+    gives the scenario's values back."""
+    p = built.params
+    names = [m.name for m in M.MALFUNCTIONS]
+    cos, counter = "cdu-inner-cos-loss", "cdu-inner-read-counter"
+    assert cos in names and counter in names
+    shared = set(M.leaves_of(cos)) & set(M.leaves_of(counter))
+    assert "imu.cdu.b52_ig_cdu_fail" in shared
+    q = M.insert(M.insert(p, cos), counter)
+    r = M.remove(q, counter, p, still_inserted=[cos, counter])
+    for slot, value in M.leaves_of(cos).items():
+        assert float(M.get_path(r, slot)) == value, slot
+    assert float(r.imu.cdu.b52_ig_cdu_fail) == 1.0
+    assert float(r.imu.cdu.disturbance_offset_rad[0]) == pytest.approx(math.pi)
+    back = M.remove(r, cos, p, still_inserted=[])
+    for a, b in zip(jax.tree_util.tree_leaves(back), jax.tree_util.tree_leaves(p)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # the leaves the removed one alone sets go back to the scenario's
+    only = set(M.leaves_of(counter)) - shared
+    for slot in only:
+        assert float(M.get_path(r, slot)) == float(M.get_path(p, slot)), slot

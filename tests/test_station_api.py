@@ -409,6 +409,14 @@ def test_malformed_http_requests_are_refused_and_the_server_serves(engine):
             r = c.post(path, content=body, headers={"Content-Type": "application/json"})
             assert r.status_code == status, (path, body[:60], r.status_code, r.text)
             assert "error" in r.json() and r.json()["error"]
+        # streamed in chunks, with no content-length: the same 413 as a declared one (FastAPI's
+        # body parser had turned the limit into a 400)
+        chunks = [b'{"rate": "1", "pad": "'] + [b"x" * 4096] * 10 + [b'"}']
+        r = c.post("/api/run", content=iter(chunks), headers={"Content-Type": "application/json"})
+        assert r.status_code == 413 and "over" in r.json()["error"], (r.status_code, r.text)
+        r = c.post("/api/run", content=iter([b'{"rate": ', b'"max"}']), headers={"Content-Type": "application/json"})
+        assert r.status_code == 200, r.text                      # a small streamed body goes through
+        assert c.post("/api/freeze").status_code == 200
         s = c.get("/api/status")
         assert s.status_code == 200 and s.json()["mode"] in ("init", "freeze")
     with TestClient(create_app(engine, command_rate_per_s=0.01, command_burst=2)) as c:
@@ -544,3 +552,52 @@ def test_direct_hand_controllers_fire_the_jets_that_turn_and_push_that_way():
             assert np.abs(np.delete(force, axis)).max() < 1e-9
     # the dead band: a stick barely out of detent fires nothing
     assert float(jnp.max(rcs_direct_requests(pp, jnp.array([0.04, -0.04, 0.0]), jnp.zeros(3), dt))) == 0.0
+
+
+def test_removing_one_of_two_malfunctions_sharing_a_leaf_keeps_the_other(client, engine):
+    """The inner CDU's cos loss and its read-counter failure share the fail flag B52 (and the
+    offset): removing the read-counter failure leaves the cos loss in force — B52 1 and the
+    offset π in the params the next frames fly (restoring every leaf of the removed entry
+    cleared B52 while the station still listed the cos loss as active)."""
+    _reset(client)
+    for name in ("cdu-inner-cos-loss", "cdu-inner-read-counter"):
+        assert client.post("/api/malfunctions", json={"action": "insert", "name": name}).status_code == 200
+    r = client.post("/api/malfunctions", json={"action": "remove", "name": "cdu-inner-read-counter"})
+    assert r.status_code == 200 and r.json()["active"] == ["cdu-inner-cos-loss"]
+    cdu = engine.params.imu.cdu
+    assert float(cdu.b52_ig_cdu_fail) == 1.0 and float(cdu.disturbance_offset_rad[0]) == pytest.approx(np.pi)
+    client.post("/api/malfunctions", json={"action": "remove", "name": "cdu-inner-cos-loss"})
+    nominal = engine.built.params.imu.cdu
+    assert float(engine.params.imu.cdu.b52_ig_cdu_fail) == float(nominal.b52_ig_cdu_fail) == 0.0
+    assert float(engine.params.imu.cdu.disturbance_offset_rad[0]) == float(nominal.disturbance_offset_rad[0])
+
+
+def test_snapshots_whose_names_sanitise_alike_get_their_own_files(client, engine):
+    """"a b" and "a_b" (and "t[1]", "t_1_") are different snapshots: each its own .lemsnap,
+    so restoring the first never flies from the second's file."""
+    _reset(client)
+    _run_until(client, 1.0)
+    files = {}
+    for name in ("a b", "a_b", "t[1]", "t_1_"):
+        r = client.post("/api/snapshot", json={"name": name})
+        assert r.status_code == 200, r.text
+        files[name] = r.json()["file"]
+    assert len(set(files.values())) == 4, files
+    assert files["a_b"].endswith("-a_b.lemsnap")          # a name that needs no change keeps it
+
+
+def test_a_segment_after_a_missions_time_skip_schedules_its_rows_on_the_missions_clock(tmp_path, engine):
+    """After a mission's surface stay is skipped the clock is frame · dt + offset: an action the
+    station logged there becomes a row at that time (half a frame early, so it fires in its
+    frame), not at frame · dt hours before."""
+    from lemsim.sim.provenance import scenario_toml
+
+    (tmp_path / "scenario.toml").write_text(scenario_toml(engine.scn))
+    dt = 1.0 / engine.scn.run.base_rate_hz
+    lines = [{"header": {"scenario": engine.scn.name, "frames_per_chunk": 10, "start": "reset"}},
+             {"frame": 200, "params": {"imu.gyro.fixed_drift_meru[1]": 100.0}, "label": "before"},
+             {"frame": 400, "offset_s": 77_000.0, "params": {"imu.gyro.fixed_drift_meru[1]": 0.0}, "label": "after"}]
+    (tmp_path / "inputs.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    rows = {e.label: e for e in timeline_scenario(tmp_path).events}
+    assert rows["before"].at_s == 200 * dt
+    assert rows["after"].at_s == pytest.approx(399.5 * dt + 77_000.0, abs=1e-9)

@@ -298,10 +298,25 @@ def nominal_values(params, name: str) -> dict:
     return {path: np.asarray(get_path(params, path)).tolist() for path in get(name).sets}
 
 
-def remove(params, name: str, nominal_params):
-    """``params`` with the leaves of ``name`` set back to their values in ``nominal_params``."""
-    for path, value in nominal_values(nominal_params, name).items():
-        params = set_path(params, path, value)
+def removed_values(name: str, nominal_params, still_inserted=()) -> dict[str, float]:
+    """``{slot: value}`` that removing ``name`` sets (slots as :func:`leaves_of` spells them):
+    each of its leaves back to its value in ``nominal_params`` — unless a malfunction of
+    ``still_inserted`` (names, in the order they were inserted) sets it too (the CDU entries
+    share their B52/B51/B53 flags and offsets, the disturbing functions their shape and period):
+    then that one's failed value, the latest inserted winning, as if those had been inserted
+    again in their order."""
+    out = {k: float(np.asarray(get_path(nominal_params, k))) for k in leaves_of(name)}
+    for other in still_inserted:
+        if other != name:
+            out.update({k: v for k, v in leaves_of(other).items() if k in out})
+    return out
+
+
+def remove(params, name: str, nominal_params, still_inserted=()):
+    """``params`` with ``name`` removed (:func:`removed_values`: its leaves back to their values
+    in ``nominal_params``, but those a malfunction of ``still_inserted`` also sets)."""
+    for slot, value in removed_values(name, nominal_params, still_inserted).items():
+        params = set_path(params, slot, value)
     return params
 
 

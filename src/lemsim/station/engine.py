@@ -61,6 +61,7 @@ import math
 import queue
 import threading
 import time
+import zlib
 from pathlib import Path
 from typing import Any, Callable
 
@@ -76,6 +77,7 @@ from lemsim.sim.recorder import ParquetRecorder
 from lemsim.sim.run import chunk_function, initial_telemetry
 from lemsim.sim.crew import ACA_FULL_RATE_DEGPS
 from lemsim.sim.state import Inputs
+from lemsim.sim import malfunctions as malf_registry
 from lemsim.station.malfunctions import Malfunction, catalogue, get_leaf, set_leaf
 
 MODES = ("init", "run", "freeze", "shutdown")
@@ -227,6 +229,9 @@ class Segment:
         self.write({"header": {"scenario": scn.name, "frames_per_chunk": frames_per_chunk, "start": start,
                                "start_frame": frame, "snapshot": snapshot}})
         self.pending: list[dict] = []
+        # the engine thread moves pending records into the recorder while the server's threads
+        # read both (``Engine.history``): the move and the read each hold the lock
+        self.lock = threading.Lock()
 
     def write(self, obj: dict) -> None:
         self.log.write(json.dumps(obj) + "\n")
@@ -238,9 +243,15 @@ class Segment:
             self.flush()
 
     def flush(self) -> None:
-        if self.pending:
-            self.recorder({k: np.concatenate([np.atleast_1d(r[k]) for r in self.pending]) for k in self.pending[0]})
-            self.pending = []
+        with self.lock:
+            if self.pending:
+                self.recorder({k: np.concatenate([np.atleast_1d(r[k]) for r in self.pending]) for k in self.pending[0]})
+                self.pending = []
+
+    def records(self) -> list[dict]:
+        """The segment's records so far (recorded, then pending), each once."""
+        with self.lock:
+            return list(self.recorder._kept) + list(self.pending)
 
     def close(self, reason: str, params, state, scn) -> None:
         self.flush()
@@ -318,7 +329,7 @@ class Engine:
         self.controls = CrewControls()
         self.inputs = Inputs.none()          # every crew input is a crew slot, as in a scripted run
         self.catalogue = {m.name: m for m in catalogue(built.params)}
-        self.active: set[str] = set()
+        self.active: dict[str, None] = {}      # the inserted malfunctions, in the order they were inserted
         self.armed: list[Armed] = []
         self._armed_id = 0
         self._next_start = "reset"
@@ -517,7 +528,7 @@ class Engine:
         seg = self.segment or self._last_segment
         if seg is None:
             return {c: [] for c in ["time_s", *channels]}
-        recs = list(seg.recorder._kept) + list(seg.pending)
+        recs = seg.records()
         if not recs:
             return {c: [] for c in ["time_s", *channels]}
         t = np.concatenate([np.atleast_1d(r["time_s"]) for r in recs])
@@ -548,7 +559,8 @@ class Engine:
     def _log_action(self, entry: dict) -> None:
         """An action applied at this chunk boundary, for ``inputs.jsonl`` (written before the
         next chunk runs, so its frame is the frame it first acts in)."""
-        self._pending_log.append({"frame": self._frame, **entry})
+        offset = float(self._offset_s)          # a mission's skipped surface stay (sim/mission.py)
+        self._pending_log.append({"frame": self._frame, **({"offset_s": offset} if offset else {}), **entry})
 
     def log_event(self, kind: str, text: str) -> None:
         self._event_seq += 1
@@ -562,9 +574,14 @@ class Engine:
         """Set parameter values between chunks. A path the scenario's events drive is a slot:
         its value in force lives in the state's switches, so it is set there (the step writes
         the slots over the params in every frame)."""
-        slots = self.params.events.slots if self.params.events is not None else ()
-        plain = {k: v for k, v in values.items() if not set(leaf_values({k: v})) <= set(slots)}
-        slotted = {k: v for k, v in leaf_values({k: v for k, v in values.items() if k not in plain}).items()}
+        slots = set(self.params.events.slots if self.params.events is not None else ())
+        # element by element: a leaf of which only some elements are slots has those set as slots
+        flat = leaf_values(values)
+        if not any(k in slots for k in flat):
+            plain, slotted = values, {}
+        else:
+            plain = {k: v for k, v in flat.items() if k not in slots}
+            slotted = {k: v for k, v in flat.items() if k in slots}
         if plain:
             p = self.params
             for path, v in plain.items():
@@ -631,7 +648,7 @@ class Engine:
         if name == self.scn.name:
             self.params, self.state = self.built.params, self.built.state
             self.controls = CrewControls()
-            self.active, self.armed = set(), []
+            self.active, self.armed = {}, []
             self._pending_log = []
             self._next_start = "reset"
             self._publish(jax.device_get(initial_telemetry(self.params, self.state)))
@@ -653,6 +670,8 @@ class Engine:
             from lemsim.sim import snapshot as snapshot_mod
 
             safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
+            if safe != name:                      # "a b" and "a_b" each get their own file
+                safe += f"-{zlib.crc32(name.encode()):08x}"
             path = self.out_dir / "snapshots" / f"{self.scn.name}-{safe}.lemsnap"
             rec = {k: np.asarray(v).reshape(-1)[-1] for k, v in self._last_record.items()}
             snapshot_mod.save(path, self.scn.name, scenario_toml(self.scn), self.params, self.state, rec,
@@ -663,7 +682,7 @@ class Engine:
 
     def snapshot_list(self) -> list[dict]:
         return [{"name": s.name, "sim_time_s": s.sim_time_s, "wall_utc": s.wall_utc, "scenario": s.scenario,
-                 "file": s.file} for s in self.snapshots.values()]
+                 "file": s.file} for s in list(self.snapshots.values())]   # (a copy: the engine may add one)
 
     def cmd_restore(self, name: str) -> dict:
         snap = self.snapshots.get(name)
@@ -673,7 +692,7 @@ class Engine:
         self._last_segment = None
         self.params, self.state = snap.params, snap.state
         self.controls = dataclasses.replace(snap.controls)
-        self.active, self.armed = set(snap.active), [dataclasses.replace(a) for a in snap.armed]
+        self.active, self.armed = dict.fromkeys(snap.active), [dataclasses.replace(a) for a in snap.armed]
         self._pending_log = []
         self._next_start = "restore"
         self._restored_file = snap.file
@@ -706,10 +725,11 @@ class Engine:
     def _apply_malfunction(self, action: str, m: Malfunction) -> None:
         if action == "insert":
             self._set_params(m.values, f"insert {m.name}")
-            self.active.add(m.name)
+            self.active.pop(m.name, None)
+            self.active[m.name] = None
         else:
-            self._set_params({p: np.asarray(get_leaf(self.nominal, p)) for p in m.values}, f"remove {m.name}")
-            self.active.discard(m.name)
+            self.active.pop(m.name, None)
+            self._set_params(malf_registry.removed_values(m.name, self.nominal, list(self.active)), f"remove {m.name}")
         self.log_event("malfunction", f"{action} {m.name} at t = {self.sim_time_s:.2f} s")
 
     def _check_armed(self, rec: dict) -> None:
@@ -795,8 +815,10 @@ class Engine:
                 "horizontal_speed_mps": float(td.horizontal_speed_mps), "tilt_deg": float(np.degrees(td.tilt_rad))}
 
     def status(self) -> dict:
-        ft = np.asarray(self.frame_ms, dtype=float)
-        lt = np.asarray(self.late_ms, dtype=float)
+        # read from the server's threads while the engine thread runs: each shared attribute once
+        seg = self.segment
+        ft = np.asarray(list(self.frame_ms), dtype=float)
+        lt = np.asarray(list(self.late_ms), dtype=float)
         pct = (lambda a, q: float(np.percentile(a, q)) if a.size else None)  # noqa: E731
         landed = bool(self.latest and self.latest["values"].get("true.landed", 0.0) > 0.5)
         return {
@@ -809,9 +831,9 @@ class Engine:
             "frame_time_max_ms": float(ft.max()) if ft.size else None,
             "late_p99_ms": pct(lt, 99), "late_chunks": self.late_chunks, "resyncs": self.resyncs,
             "overrun_policy": f"catch up without sleeping; re-anchor the clock past {self.max_lag_s:g} s of lag",
-            "compile_s": self.compile_s, "recording": str(self.segment.folder) if self.segment else None,
-            "segments": list(self.segments), "active_malfunctions": sorted(self.active),
-            "armed": [a.to_json() for a in self.armed], "touchdown": self.touchdown() if landed else None,
+            "compile_s": self.compile_s, "recording": str(seg.folder) if seg else None,
+            "segments": list(self.segments), "active_malfunctions": sorted(list(self.active)),
+            "armed": [a.to_json() for a in list(self.armed)], "touchdown": self.touchdown() if landed else None,
             "controls": dataclasses.asdict(self.controls), "has_lgc": self.params.lgc is not None,
         }
 
@@ -877,7 +899,11 @@ def timeline_scenario(folder: str | Path):
     timeline = data.setdefault("crew", {}).setdefault("timeline", [])
     events = data.setdefault("events", [])
     for e in lines[1:]:
-        t_s = e["frame"] * dt_s                      # the frame's start time, as the step computes it
+        # the frame's start time, as the step computes it (frame · dt); after a mission's time skip
+        # the clock is frame · dt + offset: half a frame earlier, so that the row fires in that
+        # frame whatever the last bit of the step's sum
+        offset = e.get("offset_s", 0.0)
+        t_s = e["frame"] * dt_s if not offset else (e["frame"] - 0.5) * dt_s + offset
         for name, v in e.get("crew", {}).items():
             timeline.append({"t_s": t_s, "input": name, "value": float(v)})
         values = {**e.get("params", {}), **e.get("slots", {})}

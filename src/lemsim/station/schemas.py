@@ -20,7 +20,8 @@ Rate = Literal["1", "2", "10", "max"]
 
 
 class _Msg(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=False)
+    # strict: a boolean is true or false (not "yes" or 1), a number is not a boolean
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class RunRequest(_Msg):

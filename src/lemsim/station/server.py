@@ -91,25 +91,27 @@ class BodyLimit:
         declared = dict(scope.get("headers") or []).get(b"content-length")
         if declared is not None and (not declared.isdigit() or int(declared) > self.limit):
             return await _error(413, f"request body over {self.limit} bytes")(scope, receive, send)
-        seen = 0
-
-        async def limited():
-            nonlocal seen
+        # a streamed (chunked) body is read whole first, up to the limit, so that one over it gets
+        # the same 413 as a declared one (raised inside the app, FastAPI's body parser turned it
+        # into a 400), then handed to the app in one message
+        parts, seen, last = [], 0, None
+        while True:
             msg = await receive()
-            if msg["type"] == "http.request":
-                seen += len(msg.get("body", b""))
-                if seen > self.limit:
-                    raise _TooLarge()
-            return msg
+            if msg["type"] != "http.request":
+                last = msg                    # the client went away: the app sees it after the body
+                break
+            seen += len(msg.get("body", b""))
+            if seen > self.limit:
+                return await _error(413, f"request body over {self.limit} bytes")(scope, receive, send)
+            parts.append(msg.get("body", b""))
+            if not msg.get("more_body", False):
+                break
+        queue = [{"type": "http.request", "body": b"".join(parts), "more_body": False}] + ([last] if last else [])
 
-        try:
-            await self.app(scope, limited, send)
-        except _TooLarge:
-            await _error(413, f"request body over {self.limit} bytes")(scope, receive, send)
+        async def replay():
+            return queue.pop(0) if queue else await receive()
 
-
-class _TooLarge(Exception):
-    pass
+        await self.app(scope, replay, send)
 
 
 def create_app(engine: Engine, token: str | None = None, command_rate_per_s: float = 20.0,
