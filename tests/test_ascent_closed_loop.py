@@ -152,6 +152,40 @@ def test_direct_ascent_conic_meets_the_csm_at_the_intercept_time(intercept):
     assert abs(out["intercept_miss_m"] - miss) < 50.0
 
 
+def test_a_great_circle_ascent_two_hours_after_landing_meets_the_csm_in_its_own_plane():
+    """The CSM's track 0.3° north of the site and great-circle steering (N-PL6 case II): the
+    window opens an orbit later, at ≈ 7,100 s. On the pad the LGC holds its state vector as the
+    site turning with the Moon and fires no jets (SFC-4): dead-reckoned, its altitude had read
+    −30 km by then, and the DAP, holding an inertial attitude against the ground, had emptied the
+    RCS, so the lift-off tumbled. The ascent flies the pre-launch's plane (the site and the CSM at
+    intercept: its cut-off orbit's normal within 0.01° of that plane's, 0.3° from the CSM's —
+    it had flown the CSM's) and its conic (integrated here) meets the CSM within 500 m at T_I."""
+    scn = scenario.load("ascent-intercept")
+    sp = scn.csm.site_pass.model_copy(update={"latitude_deg": 0.67408 + 0.3})
+    lgc = scn.lgc.model_copy(update={"params": {**scn.lgc.params, "ascent.prelaunch.steering": 1.0}})
+    b = scenario.build(scn.model_copy(update={"csm": scn.csm.model_copy(update={"site_pass": sp}), "lgc": lgc}))
+    cfg = RunConfig(frames_per_record=FPR, records_per_chunk=RPC, duration_s=7700.0, stop_on_touchdown=False)
+    s, _, tel = run(b.params, b.state, cfg)
+    pre = s.lgc.ascent.prelaunch
+    t_lo, t_i = float(s.lgc.ascent.planned_liftoff_s), float(s.lgc.ascent.planned_intercept_s)
+    assert float(pre.ok) == 1.0 and 6000.0 < t_lo < 7300.0
+    i_on, _, k = _cutoff_record(tel)
+    t = np.asarray(tel["time_s"])
+    pad = t < t_lo
+    assert np.max(np.abs(np.asarray(tel["lgc.altitude_m"])[pad])) < 1.0
+    assert np.all(np.asarray(tel["rcs.propellant_kg"])[pad] == tel["rcs.propellant_kg"][0])
+    r, v = _rv(tel, k)
+    h = np.cross(r, v) / np.linalg.norm(np.cross(r, v))
+    n_gc, n_csm = np.asarray(pre.plane_normal), np.asarray(b.params.lgc.ascent.plane_normal_m)
+    deg = lambda a, b_: math.degrees(math.acos(np.clip(a @ b_ / np.linalg.norm(b_), -1.0, 1.0)))  # noqa: E731
+    assert deg(h, n_gc) < 0.01 and deg(h, n_csm) > 0.25, (deg(h, n_gc), deg(h, n_csm))
+    mu = float(b.params.mu_m3ps2)
+    r_lem = _two_body(r, v, t_i - float(t[k]), mu)
+    c = b.state.csm
+    r_csm = _two_body(np.asarray(c.epoch_position_m), np.asarray(c.epoch_velocity_mps), t_i, mu)
+    assert np.linalg.norm(r_lem - r_csm) <= 500.0
+
+
 def test_the_sensitivitys_intercept_figures_are_the_summarys(intercept):
     """``lemsim sensitivity ascent-intercept``'s figures (``analysis.sensitivity.figures``, in jnp,
     at the records ``figure_records`` picks) at the flown mode-(a) run: the intercept miss is

@@ -425,6 +425,16 @@ def liftoff_time(p: AscentParams, st: AscentState):
     return jnp.where(jnp.isnan(st.planned_liftoff_s), p.ignition_time_s, st.planned_liftoff_s)
 
 
+def steering_plane_normal(p: AscentParams, st: AscentState):
+    """n̂ of the plane the ascent flies: with program 2's pre-launch on and great-circle steering
+    (N-PL6 case II), the plane of the lift-off point and the CSM at intercept that the pre-launch
+    chose (``AscentState.prelaunch.plane_normal``; its REFSMMAT is built on it); else the pad's
+    ``plane_normal_m`` (3-D steering: the CSM's plane)."""
+    pre = p.prelaunch
+    gc = (pre.steering > 0.5) & (pre.window_enabled > 0.5) & (st.prelaunch.ok > 0.5)
+    return jnp.where(gc, st.prelaunch.plane_normal, p.plane_normal_m)
+
+
 def _rocket_now(p: AscentParams, st: AscentState, mass_kg, t_s, dt_cycle):
     """(V_e, τ, A_T, fit ok) for this cycle: the N-43 fit when it is in and well posed (each sample
     the ΔV of one cycle of ``dt_cycle``, ``ascent_fit_sample``), else the pre-loaded engine values
@@ -467,7 +477,7 @@ def ascent_guidance(p: AscentParams, st: AscentState, r, v, gravity_fn, mu, site
     from lemsim.lgc.lambert import lambert
     active = (st.phase >= ASC_VERTICAL_RISE) & (st.phase < ASC_CUTOFF)
     ve, tau, a_t, fit_use = _rocket_now(p, st, mass_kg, t_s, dt_cycle)
-    n = _unit(p.plane_normal_m)
+    n = _unit(steering_plane_normal(p, st))
     r_p = r - dot3(r, n) * n
     x = _unit(r_p)
     y = _unit(jnp.cross(n, x))

@@ -356,6 +356,14 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
     nav_new = nav_update(p.nav, ls.nav, jnp.where(coast, ls.nav.pipa_counts, inp.pipa_counts), refsmmat, dt_cycle)
     nav_new = replace(nav_new, pipa_counts=_f(inp.pipa_counts))
     nav = tree_where(frame > 0, nav_new, ls.nav)
+    # (SFC-4) on the surface before lift-off (program 2, the ascent not begun) the state vector is
+    # the site turning with the Moon, not dead-reckoned: the inertial vertical channel diverges
+    # with a time constant √(R/2g) ≈ 730 s (two hours on the pad: −30 km, lgc/surface.py)
+    on_surface = (ls.program == sfc.PROGRAM_ASCENT) & (ls.ascent.phase == asc_g.ASC_INACTIVE) & (frame > 0)
+    r_sfc = s_from_m.T @ (s_from_m_at(p.moon, t - dt_cycle) @ ls.nav.position_m)
+    nav = replace(nav, position_m=jnp.where(on_surface, r_sfc, nav.position_m),
+                  velocity_mps=jnp.where(on_surface, jnp.cross(w_m, r_sfc), nav.velocity_mps),
+                  gravity_mps2=jnp.where(on_surface, lgc_gravity(p.nav, r_sfc), nav.gravity_mps2))
     dv_sensed = jnp.linalg.norm(nav.delta_v_mps) * (frame > 0)
     # the cycle's ΔV is booked to the engine commanded on in some frame of it (a cut-off between
     # cycles leaves the command 0 here, but the burn up to it and the tail-off were in this ΔV)
@@ -575,7 +583,8 @@ def _ascent_cycle(p: LgcParams, ls_old: LgcState, ls: LgcState, inp: LgcInputs, 
     powered = on & (asc.phase < asc_g.ASC_CUTOFF)
     aps = powered & (asc.engine == asc_g.ENGINE_APS)
     dps = powered & (asc.engine == asc_g.ENGINE_DPS)
-    att = jnp.where(powered, asc_g.thrust_attitude(asc.u_cmd, pa.plane_normal_m), ls.att_cmd_body_from_m)
+    att = jnp.where(powered, asc_g.thrust_attitude(asc.u_cmd, asc_g.steering_plane_normal(pa, asc)),
+                    ls.att_cmd_body_from_m)
     cg, inertia = _mass_estimates(p, mass, stage_cmd)
     return replace(ls, ascent=asc, aps_cmd=aps.astype(jnp.float64), stage_cmd=stage_cmd,
                    engine_on=jnp.where(on, dps.astype(jnp.float64), ls.engine_on),
@@ -704,6 +713,11 @@ def lgc_after_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, frame, dt, refsm
     if p.rendezvous is not None:                 # the feed-forward's thrust of this frame (below)
         ls = replace(ls, aps_mean=aps_thrust_model(p, ls.aps_level, ls.aps_cmd, dt)[1])
     ls = jax.lax.cond(do_dap, lambda x: _dap_cycle(p, x, inp, refsmmat, tables), lambda x: x, ls)
+    # (SFC-4) on the surface before lift-off the jets stay off: the LEM rests on its gear and turns
+    # with the Moon (0.55°/h), so an inertial attitude hold fired against the ground until the RCS
+    # was empty (two hours on the pad: all of it, and the lift-off tumbled)
+    waiting = (ls.program == sfc.PROGRAM_ASCENT) & (ls.ascent.phase == asc_g.ASC_INACTIVE)
+    ls = replace(ls, jets_s=jnp.where(waiting, 0.0, ls.jets_s))
     if p.rendezvous is not None:                 # program 3 holds the APS once it runs
         rs = ls.rendezvous
         ls = replace(ls, aps_cmd=jnp.where(on & (rs.stage > rdv.STAGE_OFF), rs.aps_on, ls.aps_cmd))
