@@ -155,9 +155,9 @@ def test_direct_ascent_conic_meets_the_csm_at_the_intercept_time(intercept):
 def test_a_great_circle_ascent_two_hours_after_landing_meets_the_csm_in_its_own_plane():
     """The CSM's track 0.3° north of the site and great-circle steering (N-PL6 case II): the
     window opens an orbit later, at ≈ 7,100 s. On the pad the LGC holds its state vector as the
-    site turning with the Moon and fires no jets (SFC-4): dead-reckoned, its altitude had read
-    −30 km by then, and the DAP, holding an inertial attitude against the ground, had emptied the
-    RCS, so the lift-off tumbled. The ascent flies the pre-launch's plane (the site and the CSM at
+    site turning with the Moon and its DAP holds the LEM as it stands, so no jet fires (SFC-4):
+    dead-reckoned, its altitude had read −30 km by then, and the DAP, holding an inertial attitude
+    against the ground, had emptied the RCS, so the lift-off tumbled. The ascent flies the pre-launch's plane (the site and the CSM at
     intercept: its cut-off orbit's normal within 0.01° of that plane's, 0.3° from the CSM's —
     it had flown the CSM's) and its conic (integrated here) meets the CSM within 500 m at T_I."""
     scn = scenario.load("ascent-intercept")

@@ -359,11 +359,12 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
     # (SFC-4) on the surface before lift-off (program 2, the ascent not begun) the state vector is
     # the site turning with the Moon, not dead-reckoned: the inertial vertical channel diverges
     # with a time constant √(R/2g) ≈ 730 s (two hours on the pad: −30 km, lgc/surface.py)
-    on_surface = (ls.program == sfc.PROGRAM_ASCENT) & (ls.ascent.phase == asc_g.ASC_INACTIVE) & (frame > 0)
+    on_surface = (ls.program == sfc.PROGRAM_ASCENT) & (ls.ascent.phase == asc_g.ASC_INACTIVE)
     r_sfc = s_from_m.T @ (s_from_m_at(p.moon, t - dt_cycle) @ ls.nav.position_m)
-    nav = replace(nav, position_m=jnp.where(on_surface, r_sfc, nav.position_m),
-                  velocity_mps=jnp.where(on_surface, jnp.cross(w_m, r_sfc), nav.velocity_mps),
-                  gravity_mps2=jnp.where(on_surface, lgc_gravity(p.nav, r_sfc), nav.gravity_mps2))
+    held = on_surface & (frame > 0)
+    nav = replace(nav, position_m=jnp.where(held, r_sfc, nav.position_m),
+                  velocity_mps=jnp.where(held, jnp.cross(w_m, r_sfc), nav.velocity_mps),
+                  gravity_mps2=jnp.where(held, lgc_gravity(p.nav, r_sfc), nav.gravity_mps2))
     dv_sensed = jnp.linalg.norm(nav.delta_v_mps) * (frame > 0)
     # the cycle's ΔV is booked to the engine commanded on in some frame of it (a cut-off between
     # cycles leaves the command 0 here, but the burn up to it and the tail-off were in this ΔV)
@@ -372,6 +373,9 @@ def _lgc_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, refsmmat, frame, dt_c
     mass = jnp.where(ls.aps_burned > 0.5, ls.mass_kg * jnp.exp(-dv_sensed / p.ascent.aps_exhaust_velocity_mps), mass)
     cg, inertia = _mass_estimates(p, mass, ls.stage_cmd)
     g_est = lgc_body_from_m(counts_to_angle(inp.cdu_counts), refsmmat)
+    # (SFC-4) and the DAP holds the LEM as it stands: it rests on its gear and turns with the Moon
+    # (0.55°/h); an inertial hold fired against the ground until the RCS was empty
+    ls = replace(ls, att_cmd_body_from_m=jnp.where(on_surface, g_est, ls.att_cmd_body_from_m))
     gs = ls.guidance
     # 2. landing radar: the reading the hardware delivered, through the LGC's own geometry
     lr = inp.lr
@@ -713,11 +717,6 @@ def lgc_after_cycle(p: LgcParams, ls: LgcState, inp: LgcInputs, frame, dt, refsm
     if p.rendezvous is not None:                 # the feed-forward's thrust of this frame (below)
         ls = replace(ls, aps_mean=aps_thrust_model(p, ls.aps_level, ls.aps_cmd, dt)[1])
     ls = jax.lax.cond(do_dap, lambda x: _dap_cycle(p, x, inp, refsmmat, tables), lambda x: x, ls)
-    # (SFC-4) on the surface before lift-off the jets stay off: the LEM rests on its gear and turns
-    # with the Moon (0.55°/h), so an inertial attitude hold fired against the ground until the RCS
-    # was empty (two hours on the pad: all of it, and the lift-off tumbled)
-    waiting = (ls.program == sfc.PROGRAM_ASCENT) & (ls.ascent.phase == asc_g.ASC_INACTIVE)
-    ls = replace(ls, jets_s=jnp.where(waiting, 0.0, ls.jets_s))
     if p.rendezvous is not None:                 # program 3 holds the APS once it runs
         rs = ls.rendezvous
         ls = replace(ls, aps_cmd=jnp.where(on & (rs.stage > rdv.STAGE_OFF), rs.aps_on, ls.aps_cmd))

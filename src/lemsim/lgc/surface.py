@@ -22,16 +22,16 @@ programs need. Ids ``SFC-n`` are this project's labels (docs/equations.md).
   :func:`lemsim.lgc.ascent_prelaunch.program2_prelaunch` puts them; program 2 lifts off at the
   first cycle at or after that time (``computer._ascent_cycle``) and program 3 starts by itself
   after the mode-(a) cut-off.
-* (SFC-4, ``computer._lgc_cycle`` and ``lgc_after_cycle``) from then until lift-off — and for
-  program 2 started on the pad — the state vector is the site turning with the Moon (each cycle
-  the last position turned by the Moon's rotation over the cycle, v = ω_M × r), not
-  dead-reckoned from the PIPAs: the inertial vertical channel diverges with a time constant
-  √(R/2g) ≈ 730 s (two hours on the pad left the LGC 30 km below the surface). The DAP fires no
-  jets there: the LEM rests on its gear and turns with the Moon, and an inertial attitude hold
-  fired against the ground until the RCS was empty.
+* (SFC-4, ``computer._lgc_cycle``) from then until lift-off — and for program 2 started on the
+  pad — the state vector is the site turning with the Moon (each cycle the last position turned
+  by the Moon's rotation over the cycle, v = ω_M × r), not dead-reckoned from the PIPAs: the
+  inertial vertical channel diverges with a time constant √(R/2g) ≈ 730 s (two hours on the pad
+  left the LGC 30 km below the surface). And the DAP's attitude command is the attitude the LGC
+  reads each cycle, the LEM as it stands: it rests on its gear and turns with the Moon, and an
+  inertial hold fired against the ground until the RCS was empty.
 
-The attitude command is set to the attitude the LGC reads at confirmation (the LEM as it stands). Pure jnp, no Python branch on a traced value (``lax.cond`` on the
-confirmation); jit- and vmap-safe.
+Pure jnp, no Python branch on a traced value (``lax.cond`` on the confirmation); jit- and
+vmap-safe.
 """
 
 from __future__ import annotations
