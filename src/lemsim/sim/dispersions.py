@@ -184,10 +184,10 @@ def _error(field: str, msg: str):
 def _check_window(field: str, d: Dispersion, nominal: np.ndarray, element: int | None) -> None:
     """Refuse a truncated normal whose [low, high] holds less than ``MIN_WINDOW_PROBABILITY`` of
     the normal it truncates (for each element of a list)."""
-    size = 1 if element is not None else int(np.size(nominal))
+    centres = np.asarray(nominal, float).reshape(-1)
+    centres = centres[[element]] if element is not None else centres
+    size = centres.size
     at = lambda v, k: None if v is None else float(np.broadcast_to(np.asarray(v, float), (size,))[k])  # noqa: E731
-    centres = np.broadcast_to(np.asarray(nominal, float).reshape(-1)[element] if element is not None
-                              else np.asarray(nominal, float).reshape(-1), (size,))
     for k in range(size):
         c = at(d.mean, k) if d.mean is not None else float(centres[k])
         s, lo, hi = at(d.sigma, k), at(d.low, k), at(d.high, k)

@@ -8,7 +8,7 @@ element of an array leaf as ``path[i]`` (``"propulsion.rcs_jet_enabled[3]"``);
 the params by the step in every frame (none is copied into the state at build time), so an
 event (``sim/events.py``) or the station can insert or remove a malfunction mid-run by setting
 the leaf, without a recompile. Removing a malfunction restores the scenario's nominal values
-(:func:`nominal_values`).
+but for the leaves another inserted malfunction also sets (:func:`removed_values`).
 
 Rendezvous-radar entries (``rendezvous_radar.*``) apply where ``SimParams`` carries the radar:
 the scenarios with the LGC's program 3 (a [csm] and the rendezvous program, lgc/rendezvous.py).
@@ -291,11 +291,6 @@ def insert(params, name: str):
     for path, value in get(name).sets.items():
         params = set_path(params, path, value)
     return params
-
-
-def nominal_values(params, name: str) -> dict:
-    """``{path: value}`` of ``params`` for the leaves ``name`` sets (what removing it restores)."""
-    return {path: np.asarray(get_path(params, path)).tolist() for path in get(name).sets}
 
 
 def removed_values(name: str, nominal_params, still_inserted=()) -> dict[str, float]:
