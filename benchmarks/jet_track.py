@@ -14,8 +14,13 @@ Only frames where some jet fires (or the propellant's derivative moves) are prin
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from sweep_track import one_variable  # noqa: E402
 
 
 def main() -> None:
@@ -27,20 +32,14 @@ def main() -> None:
     ap.add_argument("--all", action="store_true", help="print every frame")
     a = ap.parse_args()
 
-    from lemsim.analysis import lincov
     from lemsim.analysis import sensitivity as S
-    from lemsim.sim import scenario
     from lemsim.sim.run import stops_of
 
-    try:
-        at, chosen = lincov.one_variable(scenario.build(scenario.load(a.scenario)), a.wrt)
-    except scenario.ScenarioError as e:
-        raise SystemExit(str(e)) from None
-    sigma = chosen.sigma
+    at, sigma, var = one_variable(a.scenario, a.wrt)
     p, s, cfg = at.params, at.state, at.config
     if not 0.0 <= a.at < cfg.duration_s:
         raise SystemExit(f"--at: {a.at} s is outside the run (0 … {cfg.duration_s} s)")
-    tr = S.TangentRun.start(p, s, S.parse_wrt(a.wrt, p, s), cfg.frames_per_record, 1, stops_of(cfg))
+    tr = S.TangentRun.start(p, s, var, cfg.frames_per_record, 1, stops_of(cfg))
     record_s = cfg.frames_per_record * float(p.dt_s)
     t = 0.0
     while t + record_s <= a.at + 1e-9:

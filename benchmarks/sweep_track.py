@@ -38,6 +38,21 @@ def tangents(r, v, dr, dv, rc=None, vc=None, eps=1e-3):
     return (quantities(r + eps * dr, v + eps * dv, rc, vc) - quantities(r - eps * dr, v - eps * dv, rc, vc)) / (2 * eps)
 
 
+def one_variable(scenario_path: str, wrt: str):
+    """(the scenario built at the dispersions' mean, the variable's σ, its ``parse_wrt`` spec):
+    the one dispersed variable a look along the run moves (``lincov.one_variable``); a bad
+    scenario or variable exits with its message."""
+    from lemsim.analysis import lincov
+    from lemsim.analysis import sensitivity as S
+    from lemsim.sim import scenario
+
+    try:
+        at, chosen = lincov.one_variable(scenario.build(scenario.load(scenario_path)), wrt)
+    except scenario.ScenarioError as e:
+        raise SystemExit(str(e)) from None
+    return at, chosen.sigma, S.parse_wrt(wrt, at.params, at.state)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scenario")
@@ -49,18 +64,11 @@ def main() -> None:
     a = ap.parse_args()
 
     from lemsim.analysis import derivative_check as dc
-    from lemsim.analysis import lincov
     from lemsim.analysis import sensitivity as S
-    from lemsim.sim import scenario
     from lemsim.sim.run import run, stops_of
 
-    try:
-        at, chosen = lincov.one_variable(scenario.build(scenario.load(a.scenario)), a.wrt)
-    except scenario.ScenarioError as e:
-        raise SystemExit(str(e)) from None
-    sigma = chosen.sigma
+    at, sigma, var = one_variable(a.scenario, a.wrt)
     p, s, cfg = at.params, at.state, at.config
-    var = S.parse_wrt(a.wrt, p, s)
     tr = S.TangentRun.start(p, s, var, cfg.frames_per_record, a.every, stops_of(cfg))
     record_s = cfg.frames_per_record * float(p.dt_s)
 
