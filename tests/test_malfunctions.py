@@ -28,6 +28,7 @@ from lemsim.pgns import temperature as T
 from lemsim.pgns.cdu import CDU_LSB_RAD, angle_to_counts
 from lemsim.pytree import replace
 from lemsim.sensors import landing_radar as LR
+from lemsim.sim import events as ev
 from lemsim.sim import malfunctions as M
 from lemsim.sim import scenario as sc
 from lemsim.sim.state import Inputs
@@ -693,3 +694,37 @@ def test_removing_one_of_two_malfunctions_that_share_a_leaf_keeps_the_other(buil
     only = set(M.leaves_of(counter)) - shared
     for slot in only:
         assert float(M.get_path(r, slot)) == float(M.get_path(p, slot)), slot
+
+
+def test_an_events_remove_of_one_of_malfunctions_sharing_a_leaf_keeps_the_latest_still_in():
+    """Through the scenario's [[events]]: the inner CDU's fine error (offset 1°), then its coarse
+    error (20°), then its read-counter failure share B52 and (the first two) the offset. Removing
+    the counter failure keeps B52 and the coarse error's 20° (the latest inserted still in);
+    removing the coarse error gives the fine error's 1° back; removing the fine error too gives the
+    scenario's values; and a remove and an insert in one frame apply in table order."""
+    fine, coarse, counter = "cdu-inner-fine-error", "cdu-inner-coarse-error", "cdu-inner-read-counter"
+    off = "imu.cdu.disturbance_offset_rad[0]"
+    assert M.leaves_of(fine)[off] == pytest.approx(math.radians(1.0))
+    assert M.leaves_of(coarse)[off] == pytest.approx(math.radians(20.0))
+    d = sc.load("coast").model_dump()
+    d["events"] = [{"at_s": 1.0, "insert": fine}, {"at_s": 2.0, "insert": coarse}, {"at_s": 3.0, "insert": counter},
+                   {"at_s": 4.0, "remove": counter}, {"at_s": 5.0, "remove": coarse}, {"at_s": 6.0, "remove": fine},
+                   # one frame: the counter failure in, the fine error in again, then the counter out
+                   {"at_s": 7.0, "insert": counter}, {"at_s": 7.0, "insert": fine}, {"at_s": 7.0, "remove": counter}]
+    b = sc.build(sc.parse(d))
+    p0 = b.params
+    nominal_off, nominal_b52 = float(M.get_path(p0, off)), float(p0.imu.cdu.b52_ig_cdu_fail)
+    assert nominal_b52 == 0.0
+    table = p0.events
+    advance = jax.jit(lambda sw, t: ev.advance(table, sw, t, {}))
+    sw = b.state.switches
+    want = {1.5: (1.0, M.leaves_of(fine)[off]), 2.5: (1.0, M.leaves_of(coarse)[off]),
+            3.5: (1.0, M.leaves_of(coarse)[off]), 4.5: (1.0, M.leaves_of(coarse)[off]),
+            5.5: (1.0, M.leaves_of(fine)[off]), 6.5: (nominal_b52, nominal_off),
+            7.5: (1.0, M.leaves_of(fine)[off])}
+    for t in np.arange(0.0, 8.0, 0.5):
+        sw = advance(sw, jnp.asarray(t))
+        if t in want:
+            q = ev.effective_params(p0, sw)
+            got = (float(q.imu.cdu.b52_ig_cdu_fail), float(M.get_path(q, off)))
+            assert got == pytest.approx(want[t]), (t, got)

@@ -15,6 +15,14 @@ their value in every frame their condition holds and give the slot back when it 
 A row sets its slot to ``value`` or adds ``value`` to it (the crew's click inputs). Rows apply
 in table order, so of two rows that set one slot in the same frame the later wins.
 
+A malfunction's removal gives each of its slots back to the scenario's value — but a slot that
+another malfunction's insert rows also set (the CDU entries share their fail flags and offsets,
+the disturbing functions their shape and period: ``sim/malfunctions.py``) is given the failed
+value of the latest-inserted of those still in at that frame (its ``once`` insert row fired after
+every remove row of it; ties in one frame in table order), as the station's remove does: a
+*restore* row (``row_restore``: its candidate insert rows and their malfunction's remove rows,
+structure; which are in is found from each row's last firing time, ``SwitchState.last_fire_s``).
+
 Tree structure (static, recompiles when changed): the slot names, each row's slot, condition
 channel, mode and repeat. Data (no recompile; each member of a vmapped batch may have its own):
 the trigger times, thresholds, comparison operators, values and the ``active`` flags — a Monte
@@ -139,6 +147,8 @@ class EventTable:
     row_mode: tuple = static_field()      # (E,) "set" | "add"
     row_repeat: tuple = static_field()    # (E,) "once" | "while"
     labels: tuple = static_field()        # (E,) what each row is, for the outputs
+    row_restore: tuple = static_field(default=())  # (E,) per row, () or for a restore row the
+    #                      ((insert row j, (remove rows of j's malfunction on the slot)), …) it reads
 
 
 @pytree_dataclass
@@ -149,12 +159,14 @@ class SwitchState:
     holding: Array         # (E,) 1 in the frames a ``while`` row's condition held
     fired: Array           # (E,) number of frames in which the row fired
     first_fire_s: Array    # (E,) start time of the first frame it fired in (inf: never)
+    last_fire_s: Array     # (E,) start time of the last frame it fired in (−inf: never)
 
 
 def initial_switches(table: EventTable, nominal) -> SwitchState:
     e = len(table.row_slot)
     return SwitchState(values=jnp.asarray(nominal, jnp.float64).reshape(len(table.slots)),
-                       holding=jnp.zeros(e), fired=jnp.zeros(e), first_fire_s=jnp.full(e, jnp.inf, dtype=jnp.float64))
+                       holding=jnp.zeros(e), fired=jnp.zeros(e), first_fire_s=jnp.full(e, jnp.inf, dtype=jnp.float64),
+                       last_fire_s=jnp.full(e, -jnp.inf, dtype=jnp.float64))
 
 
 def _last_row(table: EventTable, mask):
@@ -167,9 +179,32 @@ def _last_row(table: EventTable, mask):
     return jnp.maximum(last, 0)
 
 
-def _lay_over(table: EventTable, v, last):
-    """``v`` with each slot whose ``last`` row is set (``_last_row``) given that row's value."""
-    return jnp.where(last > 0, table.value[jnp.maximum(last - 1, 0)], v)
+def _lay_over(row_value, v, last):
+    """``v`` with each slot whose ``last`` row is set (``_last_row``) given that row's value
+    (``row_value`` (E,): the table's values, a restore row's as found this frame)."""
+    return jnp.where(last > 0, row_value[jnp.maximum(last - 1, 0)], v)
+
+
+def restored_values(table: EventTable, last_fire_s):
+    """(E,) the rows' values with each restore row's found from the rows' last firing times
+    ``last_fire_s`` (this frame's firings in): the failed value of the latest-inserted
+    malfunction still in that shares the slot (an insert row beats each remove row of its
+    malfunction fired before it, or in the same frame earlier in the table; of two in, the later
+    inserted, then the later row), else the scenario's value (the row's own)."""
+    row_value = table.value
+    for i, candidates in enumerate(table.row_restore):
+        if not candidates:
+            continue
+        best, val = jnp.asarray(-jnp.inf), table.value[i]
+        for j, removes in candidates:
+            t_in = last_fire_s[j]
+            still = jnp.isfinite(t_in)
+            for r in removes:
+                still = still & ((t_in > last_fire_s[r]) | ((t_in == last_fire_s[r]) & (j > r)))
+            newer = still & (t_in >= best)
+            best, val = jnp.where(newer, t_in, best), jnp.where(newer, table.value[j], val)
+        row_value = row_value.at[i].set(val)
+    return row_value
 
 
 def current_values(table: EventTable, sw: SwitchState):
@@ -178,7 +213,7 @@ def current_values(table: EventTable, sw: SwitchState):
     is_while = np.array([r == "while" for r in table.row_repeat], dtype=bool)
     if not is_while.any():
         return sw.values
-    return _lay_over(table, sw.values, _last_row(table, jnp.asarray(is_while) & (sw.holding > 0.5)))
+    return _lay_over(table.value, sw.values, _last_row(table, jnp.asarray(is_while) & (sw.holding > 0.5)))
 
 
 def effective_params(p, sw: SwitchState | None):
@@ -253,17 +288,18 @@ def advance(table: EventTable, sw: SwitchState, t, channel_values: dict) -> Swit
     holding = jnp.where(jnp.asarray(once), sw.holding, fire_f)
     fired = sw.fired + fire_f
     first = jnp.where(fire & ~jnp.isfinite(sw.first_fire_s), t, sw.first_fire_s)
+    last_fire = jnp.where(fire, t, sw.last_fire_s)
     # once rows: set slots take the last firing row's value; add slots run their rows in order
     add_slots = {k for k, m in zip(table.row_slot, table.row_mode) if m == "add"}
     in_order = np.array([k in add_slots for k in table.row_slot], dtype=bool)
     v = sw.values
     if (once & ~in_order).any():
-        v = _lay_over(table, v, _last_row(table, fire & jnp.asarray(once & ~in_order)))
+        v = _lay_over(restored_values(table, last_fire), v, _last_row(table, fire & jnp.asarray(once & ~in_order)))
     for i in np.nonzero(once & in_order)[0]:
         k = table.row_slot[i]
         new = v[k] + table.value[i] if table.row_mode[i] == "add" else table.value[i]
         v = v.at[k].set(jnp.where(fire[i], new, v[k]))
-    return SwitchState(values=v, holding=holding, fired=fired, first_fire_s=first)
+    return SwitchState(values=v, holding=holding, fired=fired, first_fire_s=first, last_fire_s=last_fire)
 
 
 def fired_total(sw: SwitchState | None):

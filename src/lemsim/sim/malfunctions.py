@@ -8,7 +8,8 @@ element of an array leaf as ``path[i]`` (``"propulsion.rcs_jet_enabled[3]"``);
 the params by the step in every frame (none is copied into the state at build time), so an
 event (``sim/events.py``) or the station can insert or remove a malfunction mid-run by setting
 the leaf, without a recompile. Removing a malfunction restores the scenario's nominal values
-but for the leaves another inserted malfunction also sets (:func:`removed_values`).
+but for the leaves another inserted malfunction also sets (:func:`removed_values` at the
+station; a scenario event's restore row, ``sim/events.py``, finds the same in the loop).
 
 Rendezvous-radar entries (``rendezvous_radar.*``) apply where ``SimParams`` carries the radar:
 the scenarios with the LGC's program 3 (a [csm] and the rendezvous program, lgc/rendezvous.py).
@@ -326,7 +327,9 @@ Generated from `src/lemsim/sim/malfunctions.py` by
 Each entry is a set of `{path: failed value}` on `SimParams` (paths from its root as
 `lemsim.pytree.replace_path` spells them; an array element as `path[i]`). Every leaf is read
 from the params by the step in every frame, so an event or the station inserts a malfunction
-mid-run by setting the leaves and removes it by setting them back to the scenario's values.
+mid-run by setting the leaves and removes it by setting them back to the scenario's values —
+but a leaf another entry still inserted also sets (the CDU entries share their fail flags and
+offsets, the disturbing functions their shape and period) keeps the latest inserted one's value.
 Entries on the landing radar and the LGC need a scenario with an `[lgc]` section. Rendezvous-radar
 failures come when that radar is part of the executive: the sensor model
 (`sensors/rendezvous_radar.py`, with `failed`, `transponder_on` and bias leaves) exists, but

@@ -146,39 +146,58 @@ def malfunction_leaves(name: str) -> dict[str, float]:
     return malfunctions.leaves_of(name)
 
 
+def restore_rows(rows) -> tuple:
+    """``EventTable.row_restore`` of ``build_table``'s rows: for each ``once`` remove row of a
+    malfunction on a slot that another malfunction's ``once`` insert rows also set, those insert
+    rows with the remove rows of their malfunction on the slot; () for every other row."""
+    out = []
+    for row in rows:
+        slot, repeat, malf = row[1], row[7], row[10]
+        if not malf or malf[0] != -1 or repeat != "once":
+            out.append(())
+            continue
+        cands = []
+        for j, rj in enumerate(rows):
+            if rj[1] == slot and rj[10] and rj[10][0] == 1 and rj[10][1] != malf[1] and rj[7] == "once":
+                removes = tuple(r for r, rr in enumerate(rows) if rr[1] == slot and rr[10] == (-1, rj[10][1]))
+                cands.append((j, removes))
+        out.append(tuple(cands))
+    return tuple(out)
+
+
 def build_table(specs: list[EventSpec], timeline: list[TimelineRow], params):
     """(EventTable, initial SwitchState) for the scenario's events and crew timeline, or
     (None, None) when it has neither. Raises ``ValueError`` naming the event and the slot."""
     from lemsim.sim.scenario import ScenarioError
 
-    rows = []      # (label, slot, channel, op, threshold, at_s, mode, repeat, value, armed)
+    rows = []      # (label, slot, channel, op, threshold, at_s, mode, repeat, value, armed, malfunction)
     for i, e in enumerate(specs):
         where = f"events[{i}]"
         ch, op, th = ("", "<", 0.0) if e.when is None else parse_condition(e.when)
         at = -np.inf if e.at_s is None else e.at_s
         base = e.label or f"event {i}"
-        actions: list[tuple[str, str, float]] = []
+        actions: list[tuple[str, str, float, tuple]] = []     # (what, slot, value, (±1, malfunction))
         try:
             if e.insert:
-                actions += [(f"insert {e.insert}", k, v) for k, v in malfunction_leaves(e.insert).items()]
+                actions += [(f"insert {e.insert}", k, v, (1, e.insert)) for k, v in malfunction_leaves(e.insert).items()]
             if e.remove:
-                actions += [(f"remove {e.remove}", k, None) for k in malfunction_leaves(e.remove)]
+                actions += [(f"remove {e.remove}", k, None, (-1, e.remove)) for k in malfunction_leaves(e.remove)]
         except KeyError as exc:
             raise ScenarioError(f"{where}: {exc.args[0]}") from None
-        actions += [("set", k, v) for k, v in (e.set or {}).items()]
-        actions += [("crew", f"crew.{k}", v) for k, v in (e.crew or {}).items()]
-        for what, slot, value in actions:
+        actions += [("set", k, v, ()) for k, v in (e.set or {}).items()]
+        actions += [("crew", f"crew.{k}", v, ()) for k, v in (e.crew or {}).items()]
+        for what, slot, value, malf in actions:
             try:
                 nominal = ev.slot_value(params, slot)
             except (KeyError, ValueError) as exc:
                 raise ScenarioError(f"{where}: {slot}: {exc.args[0]}") from None
             mode = ev.CREW_INPUTS[slot[5:]][0] if ev.is_crew_slot(slot) else "set"
             rows.append((f"{base}: {what} {slot}", slot, ch, op, th, at, mode, e.repeat,
-                         nominal if value is None else value, 1.0 if e.armed else 0.0))
+                         nominal if value is None else value, 1.0 if e.armed else 0.0, malf))
     for j, r in enumerate(timeline):
         slot = f"crew.{r.input}"
         rows.append((f"crew timeline {j}: {r.input} = {r.value:g} at {r.t_s:g} s", slot, "", "<", 0.0, r.t_s,
-                     ev.CREW_INPUTS[r.input][0], "once", r.value, 1.0))
+                     ev.CREW_INPUTS[r.input][0], "once", r.value, 1.0, ()))
     if not rows:
         return None, None
     slots = tuple(dict.fromkeys(r[1] for r in rows))
@@ -188,6 +207,6 @@ def build_table(specs: list[EventSpec], timeline: list[TimelineRow], params):
         value=f([r[8] for r in rows]), active=f([r[9] for r in rows]), slots=slots,
         row_slot=tuple(slots.index(r[1]) for r in rows), row_channel=tuple(r[2] for r in rows),
         row_mode=tuple(r[6] for r in rows), row_repeat=tuple(r[7] for r in rows),
-        labels=tuple(r[0] for r in rows))
+        labels=tuple(r[0] for r in rows), row_restore=restore_rows(rows))
     nominal = [ev.slot_value(params, s) for s in slots]
     return table, ev.initial_switches(table, nominal)
