@@ -158,3 +158,27 @@ def test_the_unit_table_of_names_agrees_with_the_channel_registry():
             assert unit_of_name(f"x_{suffix}") == unit, (unit, suffix)
     for c in all_channels():
         assert unit_of_name(c.name) in (c.unit, ""), c.name
+
+
+def test_a_ratio_in_a_parameters_name_gets_the_ratios_unit_not_its_denominators():
+    """``k_inner_vrms_per_radps`` is V rms per rad/s, ``second_order_per_mps2`` 1/(m/s²),
+    ``temperature_mps2_per_degf`` m/s² per °F: a name ``…_per_<unit>`` must not be labelled with
+    the unit of its denominator alone (as the suffix table did for seven sheet L and Q
+    parameters). Every ``_per_`` name of docs/parameters.md is checked."""
+    import re
+    from pathlib import Path
+
+    from lemsim.sim.paramdoc import unit_of
+    from lemsim.units import unit_of_name
+
+    names = set(re.findall(r"`(?:[a-z0-9_]+\.)*([a-z0-9_]+_per_[a-z0-9_]+)`",
+                           (Path(__file__).parents[1] / "docs" / "parameters.md").read_text()))
+    assert len(names) >= 20
+    for name in names:
+        denominator = unit_of_name("x_" + name.rsplit("_per_", 1)[1])
+        if denominator:
+            assert unit_of(name) != denominator, (name, unit_of(name))
+    assert unit_of("k_inner_vrms_per_radps") == "V rms s/rad"
+    assert unit_of("second_order_per_mps2") == "s^2/m"
+    assert unit_of("temperature_mps2_per_degf") == "m/s^2/degF"
+    assert unit_of("spiral_constant_per_rad") == "1/rad"

@@ -363,3 +363,18 @@ def test_a_fall_onto_raised_terrain_below_a_higher_peak_touches_down_on_it_alone
             assert np.array_equal(single, tel_b[name][k], equal_nan=True), (k, name)
     landed = tel_b["true.landed"]
     assert landed[0, -1] == 1.0 and landed[1, -1] == 1.0 and np.argmax(landed[1]) < np.argmax(landed[0])
+
+
+def test_every_test_docs_equations_md_cites_exists():
+    """docs/equations.md maps each equation id to a function and its tests: every
+    ``test_file.py::test_name`` it cites is a test function of that file (a renamed or removed
+    test leaves a row citing nothing)."""
+    import re
+
+    doc = (ROOT / "docs" / "equations.md").read_text()
+    refs = set(re.findall(r"(test_[a-z0-9_]+\.py)::(test_[A-Za-z0-9_]+)", doc))
+    assert len(refs) > 200
+    missing = [f"{f}::{t}" for f, t in sorted(refs)
+               if not (ROOT / "tests" / f).exists()
+               or not re.search(rf"^def {t}\b", (ROOT / "tests" / f).read_text(), re.M)]
+    assert not missing, missing

@@ -152,7 +152,7 @@ def test_3k2_reference_lost_the_platform_drifts_at_the_disturbing_rate():
     assert np.all(tel["imu.drift_theta_rad"] == 0.0)
 
 
-def test_minus_28vdc_lost_gates_the_amplifier_disturbance_and_coarse_align_but_not_the_fim():
+def test_minus_28vdc_lost_gates_the_amplifier_disturbance_and_both_aligns_but_not_the_fim():
     checks("imu-minus28vdc-loss", "imu-amplifier-loss-disturbance")
     _, tel = imu(imu_with("imu-minus28vdc-loss", "imu-amplifier-loss-disturbance"))
     np.testing.assert_allclose(tel["imu.drift_theta_rad"], RATE * TIMES, rtol=1e-12)
@@ -163,6 +163,12 @@ def test_minus_28vdc_lost_gates_the_amplifier_disturbance_and_coarse_align_but_n
     _, ok = imu(coarse_align_enable=1.0, coarse_align_errors_rad=[0.05, 0.0, 0.0])
     _, no = imu(imu_with("imu-minus28vdc-loss"), coarse_align_enable=1.0, coarse_align_errors_rad=[0.05, 0.0, 0.0])
     np.testing.assert_allclose(ok["imu.drift_theta_rad"][-1], 0.05, atol=1.0 * DEG)   # within tolerance
+    assert np.all(no["imu.drift_theta_rad"] == 0.0)
+    # and so does fine align: the gimbal servo amplifiers follow the torqued gyros (L.3330)
+    fine = {"fine_align_enable": 1.0, "fine_align_errors_rad": [0.3 * DEG, 0.0, 0.0]}
+    _, ok = imu(**fine)
+    _, no = imu(imu_with("imu-minus28vdc-loss"), **fine)
+    assert abs(ok["imu.drift_theta_rad"][-1]) >= 0.25 * DEG                            # slews without the loss
     assert np.all(no["imu.drift_theta_rad"] == 0.0)
 
 

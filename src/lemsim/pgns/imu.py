@@ -129,7 +129,7 @@ class ImuParams:
     """(θ2, ψ2, φ2)(t) of L-13 (rad/s): while the 3.2 kc reference is lost (1 − B320)."""
     amplifier_loss_rates_radps: Array
     """(θ3, ψ3, φ3)(t) of L-13 (rad/s): while 3.2 kc or 800 cps to the servo or coarse-align
-    amplifiers is lost (1 − B320 B321)."""
+    amplifiers is lost, or their −28 VDC (1 − B320 B321 B322, docs/imu_reconstruction.md)."""
     coarse_slew_rate_radps: Array
     """(θ̇, ψ̇, φ̇)_ec: constant coarse-align slew rates (L-30), rad/s. Assumed 2 °/s."""
     fine_slew_rate_radps: Array
@@ -498,7 +498,8 @@ def imu_update(params: ImuParams, state: ImuState, drive: ImuDrive, cmd: ImuComm
     f_prog = jnp.where(f_start > 0.5, 0.0, s.fine.progress_rad)
     c_active = cmd.coarse_align_enable * p.coarse_align_available * pw.b321 * pw.b322 * (1.0 - reinit)
     c_prog, c_rates, c_busy = align_slew(c_target, c_prog, p.coarse_slew_rate_radps, p.coarse_tolerance_rad, dt, c_active)
-    f_active = cmd.fine_align_enable * p.fine_align_available * pw.b320 * (1.0 - reinit) * (1.0 - c_busy)
+    # fine align torques the gyros (3.2 kc, B320) and the gimbal servo amplifiers follow (−28 VDC, B322)
+    f_active = cmd.fine_align_enable * p.fine_align_available * pw.b320 * pw.b322 * (1.0 - reinit) * (1.0 - c_busy)
     f_prog, f_rates, f_busy = align_slew(f_target, f_prog, p.fine_slew_rate_radps, p.fine_tolerance_rad, dt, f_active)
     align_xyz = _xyz_from_euler_order(c_rates + f_rates)
 
