@@ -251,6 +251,35 @@ def test_a_sampling_frame_drives_the_rendezvous_radar_antenna_once():
                zip(jax.tree_util.tree_leaves(once), jax.tree_util.tree_leaves(s.sensors.rr_state)))
 
 
+def test_a_run_whose_end_time_falls_inside_a_chunk_ends_there():
+    """The end time 7.3 s is 73 records of 0.1 s: the second 50-record chunk has 23 left. ``run``
+    returns the state of its last record (frame 146, not the chunk's 200), so an event due at
+    7.35 s has not fired; ``run_batch`` ends its members there too."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from mc_scenarios import hop
+
+    from lemsim.sim.run import run_batch, split_batch  # noqa: F401
+
+    d = hop(duration_s=7.3)
+    d["events"] = [{"at_s": 7.35, "crew": {"engine_stop": 1.0}}]
+    b = scenario.build(scenario.parse(d))
+    cfg = b.config
+    assert (cfg.frames_per_record, cfg.records_per_chunk) == (2, 50)
+    s_end, reason, tel = run(b.params, b.state, cfg)
+    assert reason == "end time"
+    assert int(tel["frame"][-1]) == 146 and int(s_end.frame) == 146
+    assert float(s_end.switches.fired[0]) == 0.0                      # 7.35 s is after the end
+    np.testing.assert_array_equal(np.asarray(s_end.lem.position_m),
+                                  [tel[f"true.position_{a}_m"][-1] for a in "xyz"])
+    builts = [scenario.build(scenario.parse(hop(sink_mps=v, duration_s=30.0))) for v in (1.0, 1.3, 1.6)]
+    stack = lambda *x: jnp.stack(x)  # noqa: E731
+    sb, tb = run_batch(jax.tree_util.tree_map(stack, *[x.params for x in builts]),
+                       jax.tree_util.tree_map(stack, *[x.state for x in builts]), 2, 73, records_per_chunk=50)
+    assert np.all(np.asarray(sb.frame) == 146) and np.all(tb["frame"][:, -1] == 146)
+
+
 def test_a_run_flies_no_record_after_its_end_and_a_batch_holds_each_member_there():
     """``sim.run.records_to_end``: once a record meets an end condition the run flies no further
     records, so ``run`` returns the state of its touchdown record (its frame counter too), not the

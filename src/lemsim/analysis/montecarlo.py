@@ -176,13 +176,12 @@ def run_indices(built, indices, telemetry_stride: int = 0,
             reason[i] = "non-finite"              # the t = 0 record is kept, as in a single run
             s0_np = jax.device_get(s) if s0_np is None else s0_np
             final_state[i] = s0_np
-    stops = stops_of(cfg)
     mission = built.params.mission is not None          # a whole mission keeps its landing's figures
     done = 0
     while len(reason) < n and done < end_record:
         s_start = s
         ended = np.array([i in reason for i in range(n)])
-        s, tel, ends = fn.to_end(p, s, u, stops, ended)
+        s, tel, ends = fn.to_end(p, s, u, stops_of(cfg, end_record - done), ended)
         tel = {k: np.asarray(v) for k, v in tel.items()}
         ends = np.asarray(ends)
         m = min(rpc, end_record - done)

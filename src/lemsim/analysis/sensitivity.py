@@ -536,6 +536,7 @@ def sensitivity(built, wrt_spec: str, progress=None) -> Sensitivity:
     reason = "end time"
     kept, kept_tan = [], []                    # the kept records of each chunk, and their tangents
     while done < end_record:
+        tr.stops = stops_of(cfg, end_record - done)          # nothing flown past the end time
         tel, tel_tan, tel_i = tr.step()
         tel_np = {k: np.asarray(v) for k, v in tel.items()}
         n = min(rpc, end_record - done)

@@ -121,12 +121,15 @@ class RunConfig:
 END_NONE, END_TOUCHDOWN, END_PROPELLANT = 0, 1, 2
 END_REASONS = {END_TOUCHDOWN: "touchdown", END_PROPELLANT: "DPS propellant out"}
 #: ``stops`` that end nothing (a chunk called without end conditions flies every record)
-NO_STOPS = np.zeros(2)
+NO_STOPS = np.array([0.0, 0.0, np.inf])
 
 
-def stops_of(cfg: RunConfig) -> np.ndarray:
-    """The chunk's ``stops`` argument: (stop at touchdown, stop when the DPS runs dry), 1 or 0."""
-    return np.array([float(cfg.stop_on_touchdown), float(cfg.stop_on_propellant_out)])
+def stops_of(cfg: RunConfig, records_left: float = np.inf) -> np.ndarray:
+    """The chunk's ``stops`` argument: (stop at touchdown, stop when the DPS runs dry — 1 or 0 —,
+    the records the run has left before its end time): a chunk flies no frame past the
+    ``records_left``-th of its records (its later records repeat that one, and its state is the
+    state there), so a run whose end time falls inside its last chunk ends at it."""
+    return np.array([float(cfg.stop_on_touchdown), float(cfg.stop_on_propellant_out), float(records_left)])
 
 
 def end_code(tel: dict, was_landed, stops):
@@ -142,7 +145,8 @@ def records_to_end(advance_record: Callable, observe: Callable, p, s, length: in
     """``length`` records by ``lax.scan``: each ``advance_record(p, s, go) -> state`` (no frames
     where ``go`` is false, ``sim.step.advance``), then ``observe(p, state) -> telemetry`` and its
     :func:`end_code`. Once a run has ended (``ended``, or a code in this scan) it flies no more:
-    its state holds at its end record's, and its later records repeat that record. ``members``:
+    its state holds at its end record's, and its later records repeat that record; so does every
+    run after its ``stops[2]``-th record (the end time inside the chunk: no end code). ``members``:
     a batch's (params axes, state axes) (:func:`batch_axes`; ``ended`` one flag per member):
     ``observe`` runs vmapped over the members, and a batch whose members have all ended flies no
     frame; one still flying flies them all and the ended ones keep their held state, but for the
@@ -151,7 +155,8 @@ def records_to_end(advance_record: Callable, observe: Callable, p, s, length: in
     observe_ = observe if members is None else per_member(observe, members, 0)
 
     def one(c, _):
-        st, done = c
+        st, done, i = c
+        done = done | (i >= stops[2])            # past the run's end time: no more frames
         st1 = advance_record(p, st, ~done if members is None else jnp.any(~done))
         if members is not None:  # a single run that has ended flew no frame: nothing to hold
             held = member_where(done, dataclasses.replace(st, frame=None), dataclasses.replace(st1, frame=None))
@@ -159,9 +164,9 @@ def records_to_end(advance_record: Callable, observe: Callable, p, s, length: in
             st1 = dataclasses.replace(held, frame=st1.frame)
         tel = observe_(p, st1)
         code = jnp.where(done, END_NONE, end_code(tel, st.landed > 0.5, stops))
-        return (st1, done | (code > END_NONE)), (tel, code)
+        return (st1, done | (code > END_NONE), i + 1.0), (tel, code)
 
-    (s, _), (tel, codes) = jax.lax.scan(one, (s, jnp.asarray(ended, bool)), None, length=length)
+    (s, _, _), (tel, codes) = jax.lax.scan(one, (s, jnp.asarray(ended, bool), jnp.zeros(())), None, length=length)
     if members is not None:                     # (records, members) -> (members, records)
         tel, codes = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), (tel, codes))
     return s, tel, codes
@@ -432,8 +437,8 @@ def run(p: SimParams, s: SimState, cfg: RunConfig, *, sink: Callable[[dict], Non
     chunk_ready()
     fn1 = None
     reason = "end time"
-    stops = stops_of(cfg)
     while done_records < end_record:
+        stops = stops_of(cfg, end_record - done_records)
         if stop is not None and stop():
             reason = "interrupted"
             break
@@ -498,8 +503,8 @@ def run_batch(p_batch: SimParams, s_batch: SimState, frames_per_record: int, rec
     u = Inputs.none()
     chunks = []
     s = dataclasses.replace(s_batch, frame=s_batch.frame[0])
-    for _ in range(-(-records // rpc)):
-        s, tel = fn(p, s, u)
+    for k in range(-(-records // rpc)):
+        s, tel, _ = fn.to_end(p, s, u, np.array([0.0, 0.0, records - k * rpc]))   # none past the last
         chunks.append({k: np.asarray(v) for k, v in tel.items()})
     tel = {k: np.concatenate([c[k] for c in chunks], axis=1)[:, :records] for k in chunks[0]}
     return dataclasses.replace(s, frame=jnp.broadcast_to(s.frame, (n,))), tel
