@@ -153,8 +153,11 @@ def test_state_vector_error_gives_apollo_like_delta_h_that_mixing_removes(landed
 
 
 def test_lgc_disabled_is_bit_identical_to_no_lgc_section():
+    """Also for the crew's translation controller, which without a DAP fires the jets directly."""
     data = _data()
     data["run"]["duration_s"] = 60.0
+    data["crew"] = {"timeline": [{"t_s": 1.0, "input": "ttca_x", "value": 1.0},
+                                 {"t_s": 3.0, "input": "ttca_x", "value": 0.0}]}
     off = dict(data, lgc=dict(data["lgc"], enabled=False))
     none = {k: v for k, v in data.items() if k != "lgc"}
     b_off = scenario.build(scenario.parse(off))
@@ -170,6 +173,7 @@ def test_lgc_disabled_is_bit_identical_to_no_lgc_section():
     for a, b in zip(jax.tree_util.tree_leaves(s1.lem), jax.tree_util.tree_leaves(s2.lem)):
         assert np.array_equal(np.asarray(a), np.asarray(b))
     assert np.array_equal(np.asarray(s1.imu.pipa.counts), np.asarray(s2.imu.pipa.counts))
+    assert t2["rcs.propellant_kg"][-1] < t2["rcs.propellant_kg"][0] - 0.5        # the +X jets fired 2 s
 
 
 def test_lgc_section_is_validated():

@@ -447,3 +447,38 @@ def test_rendezvous_pad_loads_program_3_cannot_fly_are_refused_naming_the_field(
     d["lgc"]["rendezvous_params"] = {**d["lgc"].get("rendezvous_params", {}), **params}
     msg = _refused(d)
     assert f"lgc.rendezvous_params.{field}" in msg, msg
+
+
+@pytest.mark.parametrize("crew, needle", [
+    ({"engine_stop": 2.0}, "engine_stop = 2: must be one of 0, 1"),     # 2: reverse thrust (1 − 2)
+    ({"stage": 0.5}, "stage = 0.5: must be one of 0, 1"),              # half a descent stage left
+    ({"ttca_y": 0.4}, "ttca_y = 0.4: must be one of -1, 0, 1"),
+    ({"throttle": 1.5}, "throttle = 1.5: must be in [0, 1]"),
+    ({"rod_clicks": 0.5}, "rod_clicks = 0.5: must be a whole number"),
+])
+def test_a_crew_input_out_of_its_values_is_refused_in_an_event_and_in_the_timeline(crew, needle):
+    (name, value), = crew.items()
+    msg = _refused(dict(_descent(), events=[{"at_s": 1.0, "crew": crew}]))
+    assert "events.0.crew" in msg and needle in msg, msg
+    msg = _refused(dict(_descent(), crew={"timeline": [{"t_s": 1.0, "input": name, "value": value}]}))
+    assert "crew.timeline.0" in msg and needle in msg, msg
+
+
+def test_the_lgcs_inputs_and_channels_are_refused_in_a_scenario_without_it():
+    """Without an [lgc] a condition on an LGC, landing-radar or rendezvous channel read 0 and fired
+    at once, and ABORT STAGE or the ROD switch were listed as fired while nothing read them."""
+    msg = _refused(dict(_coast(), events=[{"when": "lgc.altitude_m < 3000", "crew": {"engine_stop": 1.0}}]))
+    assert "events[0].when: lgc.altitude_m" in msg, msg
+    msg = _refused(dict(_coast(), events=[{"when": "rr.range_m < 1000", "crew": {"engine_stop": 1.0}}]))
+    assert "events[0].when: rr.range_m" in msg, msg
+    msg = _refused(dict(_coast(), events=[{"at_s": 1.0, "crew": {"abort_stage": 1.0}}]))
+    assert "events[0].crew.abort_stage" in msg, msg
+    msg = _refused(dict(_coast(), crew={"timeline": [{"t_s": 1.0, "input": "rod_mode", "value": 1.0}]}))
+    assert "crew.timeline[0].input: rod_mode" in msg, msg
+    off = _descent()
+    off["lgc"] = dict(off["lgc"], enabled=False)
+    msg = _refused(dict(off, crew={"timeline": [{"t_s": 1.0, "input": "lpd_clicks", "value": 1.0}]}))
+    assert "lpd_clicks" in msg, msg
+    # with the LGC they are its inputs and channels
+    scenario.build(scenario.parse(dict(_descent(), events=[{"when": "lgc.altitude_m < 3000",
+                                                            "crew": {"rod_mode": 1.0}}]), "test"))

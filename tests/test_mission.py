@@ -118,6 +118,10 @@ def test_time_skip_keeps_the_landed_state_and_the_csm_exact(mission_flown):
     # SKIP-4: the platform realigned on the ascent REFSMMAT; the landing's REFSMMAT kept
     assert np.allclose(np.asarray(s.refsmmat), np.asarray(s.lgc.ascent.prelaunch.refsmmat), atol=1e-12)
     assert np.allclose(np.asarray(s.mission.landing_refsmmat), np.asarray(b.state.refsmmat), atol=0.0)
+    # the guidance site's channels (in the landing REFSMMAT's axes) hold across the skip, where the
+    # ascent's REFSMMAT in force would turn them by the Moon's 13° over it
+    for ch in ("lgc.site_latitude_deg", "lgc.site_longitude_deg"):
+        assert abs(tel[ch][k + 1] - tel[ch][k]) < 1e-6, (ch, tel[ch][k], tel[ch][k + 1])
 
 
 # --- CSM attitude --------------------------------------------------------------------------------

@@ -76,6 +76,33 @@ CREW_INPUTS: dict[str, tuple[str, float, str]] = {
     "ttca_z": ("set", 0.0, "Translation controller along body Z (−1, 0, +1)."),
 }
 
+#: What a scenario may give each crew input (``sim/scenario_events.py`` checks it): a switch 0 or
+#: 1, the translation controller −1, 0 or +1, clicks whole numbers, a range otherwise.
+CREW_INPUT_VALUES: dict[str, tuple] = {
+    **{k: ("one of", (0.0, 1.0)) for k in ("throttle_manual", "engine_stop", "rod_mode", "stage", "abort",
+                                           "abort_stage", "attitude_hold")},
+    "throttle": ("range", (0.0, 1.0)),
+    "rod_clicks": ("whole", (-100.0, 100.0)), "lpd_clicks": ("whole", (-100.0, 100.0)),
+    **{f"aca_rate_{a}_degps": ("range", (-20.0, 20.0)) for a in "xyz"},
+    **{f"ttca_{a}": ("one of", (-1.0, 0.0, 1.0)) for a in "xyz"},
+}
+
+#: The crew inputs only the LGC reads (a scenario without it, or with it disabled, refuses them).
+LGC_CREW_INPUTS = ("rod_mode", "rod_clicks", "lpd_clicks", "attitude_hold", "abort", "abort_stage")
+
+
+def crew_value_problem(name: str, value: float) -> str | None:
+    """Why ``value`` is not one crew input ``name`` can take (None: it can)."""
+    kind, allowed = CREW_INPUT_VALUES[name]
+    if kind == "one of" and value not in allowed:
+        return f"{name} = {value:g}: must be one of {', '.join(f'{a:g}' for a in allowed)}"
+    if kind == "whole" and (value != round(value) or not allowed[0] <= value <= allowed[1]):
+        return f"{name} = {value:g}: must be a whole number of clicks in [{allowed[0]:g}, {allowed[1]:g}]"
+    if kind == "range" and not allowed[0] <= value <= allowed[1]:
+        return f"{name} = {value:g}: must be in [{allowed[0]:g}, {allowed[1]:g}]"
+    return None
+
+
 #: Comparison operators of a condition (data: a row's operator may differ between members).
 OPS = {"<": 0.0, "<=": 1.0, ">": 2.0, ">=": 3.0}
 

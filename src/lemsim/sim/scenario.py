@@ -1063,6 +1063,23 @@ def _ascent_refsmmat(lp, res):
     return jnp.where(pa.prelaunch.window_enabled > 0.5, res.refsmmat, fixed)
 
 
+def _absent_channels(state) -> frozenset:
+    """The telemetry channels of the parts ``state`` does not have (the LGC and its landing radar,
+    the rendezvous radar, program 3): they read 0, so no event may be conditioned on them."""
+    from lemsim.lgc import rendezvous as rdv
+    from lemsim.lgc.computer import LGC_CHANNELS
+    from lemsim.sensors.rendezvous_radar import RR_CHANNELS
+
+    out = set()
+    if state.lgc is None:
+        out |= {c[0] for c in LGC_CHANNELS}
+    if state.sensors is None or state.sensors.rr is None:
+        out |= {c[0] for c in RR_CHANNELS}
+    if state.lgc is None or state.lgc.rendezvous is None:
+        out |= {c[0] for c in rdv.RDV_CHANNELS}
+    return frozenset(out)
+
+
 def _imu_frame_outputs(p, imu, drive, cmd, dt):
     """The IMU outputs a frame carries (``imu_update`` without its state channels), at set-up."""
     return imu_update(p, imu, drive, cmd, dt, state_channels=False)[1]
@@ -1362,7 +1379,7 @@ def _build(scn: Scenario, where: list[str]) -> Built:
             raise ScenarioError(f"visual.params.{path}: {exc.args[0]}") from None
     params = replace(params, visual=vis)
     where.append("events")
-    table, switches = build_table(scn.events, scn.crew.timeline, params)
+    table, switches = build_table(scn.events, scn.crew.timeline, params, _absent_channels(state))
     if table is not None:
         params = replace(params, events=table)
         state = replace(state, switches=switches)

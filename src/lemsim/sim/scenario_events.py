@@ -96,11 +96,14 @@ class EventSpec(_Model):
     @field_validator("crew")
     @classmethod
     def _crew(cls, v):
-        for name in v or {}:
+        for name, value in (v or {}).items():
             if name not in ev.CREW_INPUTS:
                 near = difflib.get_close_matches(name, list(ev.CREW_INPUTS), n=3, cutoff=0.5)
                 hint = f"; did you mean {' or '.join(repr(n) for n in near)}?" if near else ""
                 raise ValueError(f"no crew input {name!r}{hint}; inputs: {', '.join(ev.CREW_INPUTS)}")
+            why = ev.crew_value_problem(name, value)
+            if why:
+                raise ValueError(why)
         return v
 
     @model_validator(mode="after")
@@ -132,6 +135,13 @@ class TimelineRow(_Model):
             hint = f"; did you mean {' or '.join(repr(n) for n in near)}?" if near else ""
             raise ValueError(f"no crew input {v!r}{hint}; inputs: {', '.join(ev.CREW_INPUTS)}")
         return v
+
+    @model_validator(mode="after")
+    def _value(self):
+        why = ev.crew_value_problem(self.input, self.value)
+        if why:
+            raise ValueError(why)
+        return self
 
 
 class CrewSection(_Model):
@@ -165,10 +175,25 @@ def restore_rows(rows) -> tuple:
     return tuple(out)
 
 
-def build_table(specs: list[EventSpec], timeline: list[TimelineRow], params):
+def build_table(specs: list[EventSpec], timeline: list[TimelineRow], params, absent_channels=frozenset()):
     """(EventTable, initial SwitchState) for the scenario's events and crew timeline, or
-    (None, None) when it has neither. Raises ``ValueError`` naming the event and the slot."""
+    (None, None) when it has neither. Raises ``ScenarioError`` naming the event and the slot —
+    also for a condition on a channel of a part the scenario does not have (``absent_channels``:
+    they read 0) and for the LGC's crew inputs (``LGC_CREW_INPUTS``) without a running LGC."""
     from lemsim.sim.scenario import ScenarioError
+
+    lgc_runs = params.lgc is not None and float(params.lgc.enabled) > 0.5
+    for i, e in enumerate(specs):
+        if e.when is not None and parse_condition(e.when)[0] in absent_channels:
+            raise ScenarioError(f"events[{i}].when: {parse_condition(e.when)[0]} is a channel of a part this "
+                                f"scenario does not have (it reads 0)")
+        for name in e.crew or {}:
+            if name in ev.LGC_CREW_INPUTS and not lgc_runs:
+                raise ScenarioError(f"events[{i}].crew.{name}: an input of the LGC, which this scenario does not run")
+    for j, r in enumerate(timeline):
+        if r.input in ev.LGC_CREW_INPUTS and not lgc_runs:
+            raise ScenarioError(f"crew.timeline[{j}].input: {r.input} is an input of the LGC, which this scenario "
+                                f"does not run")
 
     rows = []      # (label, slot, channel, op, threshold, at_s, mode, repeat, value, armed, malfunction)
     for i, e in enumerate(specs):

@@ -230,10 +230,11 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
         lgc_stage = jnp.where(lgc_en0, lgc_state.stage_cmd, 0.0)
     else:
         lgc_stage = jnp.zeros(())
-        # no DAP: the crew's attitude and translation controllers fire the jets directly
-        direct_rcs = prop.rcs_direct_requests(
-            pp, jnp.stack([events.crew_input(p, sw, f"aca_rate_{a}_degps") for a in "xyz"]) / crew.ACA_FULL_RATE_DEGPS,
-            jnp.stack([events.crew_input(p, sw, f"ttca_{a}") for a in "xyz"]), dt)
+    # no DAP (no LGC, or [lgc] enabled = false): the crew's attitude and translation controllers
+    # fire the jets directly
+    direct_rcs = prop.rcs_direct_requests(
+        pp, jnp.stack([events.crew_input(p, sw, f"aca_rate_{a}_degps") for a in "xyz"]) / crew.ACA_FULL_RATE_DEGPS,
+        jnp.stack([events.crew_input(p, sw, f"ttca_{a}") for a in "xyz"]), dt)
     # the crew's throttle in manual, ENGINE STOP and STAGE (event-driven crew inputs)
     seq_thr = jnp.where(events.crew_input(p, sw, "throttle_manual") > 0.5, events.crew_input(p, sw, "throttle"),
                         seq_thr)
@@ -262,12 +263,13 @@ def frame_rest(p: SimParams, s: SimState, u: Inputs, sampled: Sampled | None) ->
     target = prop.dps_target_throttle(pp, dps_on, thr_cmd, staged)     # with the DPS malfunctions
     throttle_end, throttle_mean = first_order_response(s.dps_throttle, target, dt, pp.dps_lag_s)
     trim_target = prop.dps_trim_command(pp, mp0.cg_m)
-    rcs_request = u.rcs_request_s if p.lgc is not None else jnp.maximum(u.rcs_request_s, direct_rcs)
+    rcs_request = jnp.maximum(u.rcs_request_s, direct_rcs)
     if p.lgc is not None:
         lgc_en = p.lgc.enabled > 0.5
         trim_target = jnp.where(lgc_en, lgc_state.gimbal_cmd_rad, trim_target)
         # the larger request; at a tie (both 0) the LGC's, whose derivative passes zero on-times (DAP-9)
-        rcs_request = jnp.where(lgc_en & (lgc_state.jets_s >= rcs_request), lgc_state.jets_s, rcs_request)
+        rcs_request = jnp.where(lgc_en, jnp.where(lgc_state.jets_s >= u.rcs_request_s, lgc_state.jets_s,
+                                                  u.rcs_request_s), rcs_request)
     gimbal = jnp.where(p.dps_trim_enabled > 0.5,
                        prop.dps_gimbal_response(pp, s.dps_gimbal_rad, trim_target, dt),
                        s.dps_gimbal_rad)
@@ -501,7 +503,10 @@ def telemetry(p: SimParams, s: SimState) -> dict:
             out[f"lr.velocity_{a}_mps"] = s.sensors.lr.velocity_antenna_mps[i]
         site_g, _ = lgc_computer.dg.site_at(s.lgc.guidance, t)
         started = s.lgc.guidance.phase > 0.0
-        site_s = jnp.where(started, a_sm @ (s.refsmmat.T @ site_g), p.lgc.site_s)
+        # the guidance site is in the axes of the REFSMMAT the landing was flown on (a mission's
+        # time skip puts the ascent's in force: sim/mission.py)
+        refsmmat_landing = s.refsmmat if s.mission is None else s.mission.landing_refsmmat
+        site_s = jnp.where(started, a_sm @ (refsmmat_landing.T @ site_g), p.lgc.site_s)
         slat, slon, _ = latlon_from_s(site_s)
         out["lgc.site_latitude_deg"] = slat * deg
         out["lgc.site_longitude_deg"] = slon * deg
