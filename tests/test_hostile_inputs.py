@@ -482,3 +482,45 @@ def test_the_lgcs_inputs_and_channels_are_refused_in_a_scenario_without_it():
     # with the LGC they are its inputs and channels
     scenario.build(scenario.parse(dict(_descent(), events=[{"when": "lgc.altitude_m < 3000",
                                                             "crew": {"rod_mode": 1.0}}]), "test"))
+
+
+def test_values_that_were_accepted_and_then_flown_wrong_are_refused_naming_the_field():
+    """(review, session 23) each was accepted and then gave a wrong or surprising run."""
+    d = _coast()
+    d["run"] = dict(d["run"], duration_s=15.0, record_rate_hz=0.1, base_rate_hz=20.0)   # ran to 20 s
+    assert "duration_s (15) must be a whole number" in _refused(d)
+    d = _coast()
+    d["initial"] = {"state": {"position_m": [1.5e6, 0.0, 0.0], "velocity_mps": [0.0, 1600.0, 0.0]}}
+    assert "initial.state: position_m must be outside the Moon" in _refused(d)    # a crash at t = 0
+    d = _coast()
+    d["initial"] = dict(d["initial"], attitude={"rates_degps": [1e300, 0.0, 0.0]})
+    assert "initial.attitude.rates_degps" in _refused(d)                           # was a NaN at frame 0
+    d = copy.deepcopy(BUILTIN["surface"])
+    d["initial"] = dict(d["initial"], attitude={"pitch_deg": 10.0})
+    assert "initial.attitude: a landed LEM stands on its gear" in _refused(d)     # was ignored
+    d = _descent()
+    d["run"] = dict(d["run"], base_rate_hz=15.0, record_rate_hz=1.0)
+    assert "run.base_rate_hz: with the LGC" in _refused(d)                       # the DAP off its cycle
+    d = _coast()
+    d["imu"] = dict(d.get("imu", {}), params={"gyro": 1.0})
+    assert "imu.params.gyro: 'gyro' is a group of parameters" in _refused(d)
+    d = _descent()
+    d["lgc"] = dict(d["lgc"], params={"surface": 1.0})
+    assert "lgc.params.surface: 'surface' is not part of this scenario" in _refused(d)
+    d = _coast()
+    d["events"] = [{"at_s": 1.0, "set": {"imu.psa.b303_800_ps": 0.0}}]
+    assert "did you mean 'imu.psa.b303_800_pps'" in _refused(d)
+
+
+def test_the_cli_refuses_snapshots_off_a_record_or_of_an_alignment_and_unreadable_parquet(tmp_path):
+    r = CliRunner().invoke(app, ["run", "coast", "--snapshot-at", "1.4", "--out", str(tmp_path), "--no-report"])
+    assert r.exit_code == 2 and "--snapshot-at 1.4: not at a record" in r.output, r.output
+    r = CliRunner().invoke(app, ["run", "align-surface", "--snapshot-at", "10", "--out", str(tmp_path), "--no-report"])
+    assert r.exit_code == 2 and "an [alignment] run takes no snapshots" in r.output, r.output
+    bad = tmp_path / "junk"
+    bad.mkdir()
+    (bad / "telemetry.parquet").write_bytes(b"not parquet at all")
+    for args in (["plot", str(bad), "time_s"], ["compare", str(bad), str(bad)]):
+        r = CliRunner().invoke(app, args)
+        assert r.exit_code == 2 and "not a readable lemsim Parquet file" in r.output, (args, r.output)
+        assert "Traceback" not in r.output

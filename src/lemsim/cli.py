@@ -64,6 +64,7 @@ def run(scenario: str = typer.Argument(None, help="Built-in scenario name or a T
     jitcache.prefetch(tag)             # the last such run's executables load while the rest imports
     from lemsim.api import OutputError, prepare_output, resumed_name, run_scenario
     from lemsim.lgc.alignment import AlignmentRefused
+    from lemsim.pgns.aot import StarNotVisible
     from lemsim.sim import scenario as scenario_mod
     from lemsim.sim import snapshot as snapshot_mod
     from lemsim.sim.run import NonFiniteError
@@ -88,6 +89,14 @@ def run(scenario: str = typer.Argument(None, help="Built-in scenario name or a T
     bad = [t for t in snapshot_at if not (0.0 <= t <= scn.run.duration_s)]
     if bad:
         _refuse(f"--snapshot-at {bad[0]:g}: outside the run (0 to run.duration_s = {scn.run.duration_s:g} s)")
+    record_s = 1.0 / scn.run.record_rate_hz
+    off = [t for t in snapshot_at if abs(t / record_s - round(t / record_s)) > 1e-6]
+    if off:
+        k = math.floor(off[0] / record_s)
+        _refuse(f"--snapshot-at {off[0]:g}: not at a record (every {record_s:g} s: e.g. {k * record_s:g} "
+                f"or {(k + 1) * record_s:g})")
+    if snapshot_at and scn.alignment is not None:
+        _refuse("--snapshot-at: an [alignment] run takes no snapshots")
     try:
         prepare_output(out, name)                # refuse an unusable --out before anything runs
     except OutputError as exc:
@@ -108,7 +117,7 @@ def run(scenario: str = typer.Argument(None, help="Built-in scenario name or a T
     try:
         result = run_scenario(scenario or "descent", out_dir=out, write_report=not no_report, progress=progress,
                               snapshot_at=snapshot_at, resume=resume)
-    except (scenario_mod.ScenarioError, OutputError, AlignmentRefused, snapshot_mod.SnapshotError) as exc:
+    except (scenario_mod.ScenarioError, OutputError, AlignmentRefused, StarNotVisible, snapshot_mod.SnapshotError) as exc:
         bar.stop()
         _refuse(str(exc))
     except NonFiniteError as exc:
@@ -194,6 +203,16 @@ def _run_folder(path: Path) -> Path:
     return p
 
 
+def _read_table(reader, path: Path):
+    """``reader(path)`` of a Parquet file lemsim wrote; a file that is not one is refused naming it."""
+    import pyarrow as pa
+
+    try:
+        return reader(path)
+    except (pa.ArrowException, OSError, KeyError, ValueError) as exc:
+        _refuse(f"{path}: not a readable lemsim Parquet file ({type(exc).__name__}: {str(exc)[:200]})")
+
+
 def _channel_args(tel: dict, wanted: list[str]) -> list[str]:
     out = []
     for w in wanted:
@@ -248,7 +267,7 @@ def plot(run_dir: Path = typer.Argument(..., metavar="RUN", help="Run folder (or
     from lemsim.sim.recorder import read
 
     path = _run_folder(run_dir)
-    tel = read(path)
+    tel = _read_table(read, path)
     names = _channel_args(tel, channel)
     output = output or path.parent / f"plot-{names[0]}.png"
     _overlay([(path.parent.name, tel)], names, f"{path.parent.name}", output)
@@ -273,7 +292,7 @@ def compare(run_a: Path = typer.Argument(..., metavar="RUN_A"), run_b: Path = ty
     from lemsim.sim.recorder import read
 
     pa, pb = _run_folder(run_a), _run_folder(run_b)
-    ta, tb = read(pa), read(pb)
+    ta, tb = _read_table(read, pa), _read_table(read, pb)
     la, lb = pa.parent.name, pb.parent.name
     if la == lb:
         la, lb = str(pa.parent), str(pb.parent)
@@ -433,7 +452,7 @@ def rerun(mc_dir: Path = typer.Argument(..., metavar="MONTECARLO_DIR", help="A M
     runs_file = mc_dir / "runs.parquet"
     recorded = None
     if runs_file.is_file():
-        cols = mc.read_runs(runs_file)
+        cols = _read_table(mc.read_runs, runs_file)
         hit = [k for k, i in enumerate(cols["index"]) if int(i) == index]
         if not hit:
             _refuse(f"run {index} is not in {runs_file} (indices 0 … {len(cols['index']) - 1})")

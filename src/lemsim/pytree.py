@@ -51,7 +51,16 @@ def replace_path(obj: T, path: str, value: Any) -> T:
                        f"fields: {sorted(names)}")
     old = getattr(obj, head)
     if rest:
+        if old is None:
+            raise KeyError(f"path {path!r}: {head!r} is not part of this scenario")
         return dataclasses.replace(obj, **{head: replace_path(old, rest, value)})
+    if old is None:
+        raise KeyError(f"{head!r} is not part of this scenario (path {path!r})")
+    if dataclasses.is_dataclass(old):
+        raise KeyError(f"{head!r} is a group of parameters, not a value (path {path!r}); its fields: "
+                       f"{sorted(f.name for f in dataclasses.fields(old))}")
+    if next(f for f in dataclasses.fields(obj) if f.name == head).metadata.get("static", False):
+        raise KeyError(f"{head!r} is structure, not a value (path {path!r})")
     new = jnp.asarray(value, jnp.float64)
     if jnp.shape(new) != jnp.shape(old):
         raise ValueError(f"{path}: expected shape {jnp.shape(old)}, got {jnp.shape(new)}")

@@ -186,6 +186,10 @@ def jet_selection(jet_position_m, jet_direction, axes, thrust_n=1.0, tol=1e-6):
     return select, couple
 
 
+#: the DAP's period (10 Hz): a run with the LGC has a whole number of frames to it (sim/scenario.py)
+DAP_CYCLE_S = 0.1
+
+
 @pytree_dataclass
 class DapParams:
     """DAP constants and switches (SI)."""
@@ -226,7 +230,7 @@ class DapParams:
         thrust = float(pp.rcs_thrust_n)
         s_uv, c_uv = jet_selection(pos, dirs, AXES_UV, thrust)
         s_xyz, c_xyz = jet_selection(pos, dirs, AXES_XYZ, thrust)
-        cycle = 0.1
+        cycle = DAP_CYCLE_S
         return cls(
             cycle_s=_f(cycle), deadband_rad=_f(0.3 * DEG), max_rate_radps=_f(5.0 * DEG),
             rate_deadband_radps=_f(0.1 * DEG), decel_fraction=_f(0.5),

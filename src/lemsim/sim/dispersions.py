@@ -1,7 +1,7 @@
 """Dispersions: the ``[dispersions]`` scenario section and the per-run draws of a Monte Carlo.
 
 A dispersion gives a parameter (a ``SimParams`` leaf, as ``lemsim.pytree.replace_path`` spells
-it from the root, e.g. ``"propulsion.dps_isp_s"``, ``"imu.gyro.fixed_drift_meru"``, an element
+it from the root, e.g. ``"propulsion.dps_exhaust_velocity_mps"``, ``"imu.gyro.fixed_drift_meru"``, an element
 ``"imu.accel.bias_mps2[2]"``) or an initial-state leaf (a ``SimState`` leaf, e.g.
 ``"lem.omega_body_radps"``) a distribution::
 
@@ -9,7 +9,7 @@ it from the root, e.g. ``"propulsion.dps_isp_s"``, ``"imu.gyro.fixed_drift_meru"
     seed = 7                                  # master key (default: run.seed)
     noise = "per-run"                         # the run's noise key from its own draw, or "fixed"
     [dispersions.params]
-    "propulsion.dps_isp_s" = { dist = "normal", sigma = 3.0 }              # nominal + σ N(0, 1)
+    "propulsion.dps_exhaust_velocity_mps" = { dist = "normal", sigma = 30.0 }   # nominal + σ N(0, 1) (≈ 3 s of Isp)
     "mass.descent_dry_kg" = { dist = "truncated_normal", sigma = 20.0, low = 2000.0 }
     "imu.accel.bias_mps2" = { dist = "uniform", half_width = 3e-4 }       # nominal ± 3e-4
     "landing_radar.failed" = { dist = "bernoulli", probability = 0.05 }   # 1 with p, else nominal
@@ -121,8 +121,8 @@ class DispersionsSection(BaseModel):
                                "fixed: every run uses the scenario's run.seed noise.")
     params: dict[str, Dispersion] = Field(
         default_factory=dict,
-        description='SimParams leaves by path from the root, e.g. "propulsion.dps_isp_s" = { dist = "normal", '
-                    'sigma = 3.0 }; an element as "imu.accel.bias_mps2[2]".')
+        description='SimParams leaves by path from the root, e.g. "propulsion.dps_exhaust_velocity_mps" = '
+                    '{ dist = "normal", sigma = 30.0 }; an element as "imu.accel.bias_mps2[2]".')
     state: dict[str, Dispersion] = Field(
         default_factory=dict,
         description='Initial SimState leaves by path, e.g. "lem.omega_body_radps" = { dist = "normal", '
@@ -378,7 +378,7 @@ class Plan:
         return _draw_batch(self.entries, self.noise, self.seed)(self.params, self.state, idx)
 
     def columns(self, values: dict) -> dict[str, np.ndarray]:
-        """The drawn values as named columns (``params.propulsion.dps_isp_s``, ``…[k]``)."""
+        """The drawn values as named columns (``params.propulsion.dps_exhaust_velocity_mps``, ``…[k]``)."""
         out = {}
         for e in self.entries:
             v = np.asarray(values[(e.table, e.leaf)])

@@ -1,7 +1,7 @@
 """Events and switches: what changes during a run, as data inside the compiled loop.
 
 A run's *slots* are the values an event may change: parameter leaves of :class:`SimParams`
-(``"imu.b321"``, ``"propulsion.rcs_jet_enabled[3]"`` — an element of an array leaf in brackets)
+(``"imu.psa.b303_800_pps"``, ``"propulsion.rcs_jet_enabled[3]"`` — an element of an array leaf in brackets)
 and the crew's inputs (``"crew.throttle"``, ``"crew.rod_clicks"`` …, :data:`CREW_INPUTS`). Their
 current values are carried in the state (:class:`SwitchState`), so an event, a snapshot or the
 station changes them between frames without a recompile; at the start of every frame

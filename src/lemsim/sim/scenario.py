@@ -26,7 +26,7 @@ from typing import Annotated, Any, Literal
 import jax
 import jax.numpy as jnp
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from lemsim import frames, jitcache
 from lemsim.displays.visual import VisualParams
@@ -109,6 +109,11 @@ class RunSection(_Model):
         if not math.isfinite(ratio) or abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"record_rate_hz ({self.record_rate_hz}) must divide base_rate_hz "
                              f"({self.base_rate_hz}) into a whole number of frames")
+        n = self.duration_s * self.record_rate_hz
+        if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
+            record_s, k = 1.0 / self.record_rate_hz, max(math.floor(n), 1)
+            raise ValueError(f"duration_s ({self.duration_s:g}) must be a whole number (≥ 1) of record intervals "
+                             f"(1/record_rate_hz = {record_s:g} s): e.g. {k * record_s:g} or {(k + 1) * record_s:g}")
         return self
 
 
@@ -134,7 +139,14 @@ class Attitude(_Model):
     pitch_deg: float = Field(0.0, ge=-180.0, le=180.0, description="About LVLH Y, first.")
     yaw_deg: float = Field(0.0, ge=-90.0, le=90.0, description="About the new Z, second.")
     roll_deg: float = Field(0.0, ge=-180.0, le=180.0, description="About the new X (body X), third.")
-    rates_degps: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="Body rates p, q, r.")
+    rates_degps: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="Body rates p, q, r (each within ±360 deg/s).")
+
+    @field_validator("rates_degps")
+    @classmethod
+    def _rates(cls, v):
+        if any(abs(x) > 360.0 for x in v):
+            raise ValueError(f"each rate must be within ±360 deg/s")
+        return v
 
 
 class OrbitInitial(_Model):
@@ -161,8 +173,10 @@ class StateInitial(_Model):
 
     @model_validator(mode="after")
     def _above_centre(self):
-        if math.dist(self.position_m, (0, 0, 0)) < 1.0e6:
-            raise ValueError("position_m must be outside the Moon (|r| ≥ 1,000 km)")
+        floor = moon.RADIUS_M - 10_000.0              # below the lowest terrain (≈ −9 km)
+        if math.dist(self.position_m, (0, 0, 0)) < floor:
+            raise ValueError(f"position_m must be outside the Moon (|r| ≥ {floor / 1000:,.1f} km: the radius "
+                             f"{moon.RADIUS_M / 1000:,.1f} km less 10 km)")
         return self
 
 
@@ -257,6 +271,9 @@ class InitialSection(_Model):
         if n != 1:
             raise ValueError("give exactly one of initial.orbit, initial.descent_orbit, initial.state, "
                              "initial.landed, initial.near_csm, initial.intercept_burnout")
+        if self.landed is not None and self.attitude != Attitude():
+            raise ValueError("initial.attitude: a landed LEM stands on its gear (the attitude comes from the "
+                             "site); give the attitude of a start in flight only")
         return self
 
 
@@ -1104,8 +1121,11 @@ def set_params(obj, params: dict, section: str):
     for path, value in params.items():
         try:
             obj = replace_path(obj, path, value)
-        except KeyError:
+        except KeyError as exc:
             known = leaf_paths(obj)
+            if any(k.startswith(path + ".") for k in known) or "is not part of this scenario" in str(exc.args[0]) \
+                    or "is structure" in str(exc.args[0]):
+                raise ScenarioError(f"{section}.{path}: {exc.args[0]}") from None   # a group, an absent part
             leaf = next((k for k in known if path.startswith(k + ".")), None)
             if leaf is not None:
                 raise ScenarioError(f"{section}.{path}: {leaf!r} is a parameter value, not a group; "
@@ -1193,7 +1213,9 @@ def _terrain_params(scn: Scenario):
             t.cumulative_index, t.depth_to_diameter, t.rim_to_diameter,
             20.0 if t.spacing_m is None else t.spacing_m, moon.RADIUS_M)
     except ValueError as exc:
-        raise ScenarioError(f"world.terrain.spacing_m: {exc}") from None
+        # the field's extent (centre ± half_size_m) past ±85°, or too many grid points for spacing_m
+        field = "half_size_m" if "latitude" in str(exc) else "spacing_m"
+        raise ScenarioError(f"world.terrain.{field}: {exc}") from None
     return grid
 
 
@@ -1349,6 +1371,12 @@ def _build(scn: Scenario, where: list[str]) -> Built:
     state = replace(state, refsmmat=f(refsmmat), imu=imu0, imu_out=imu_out0)
     where.append("lgc")
     if scn.lgc is not None:
+        from lemsim.lgc.autopilot import DAP_CYCLE_S
+
+        dap_frames = scn.run.base_rate_hz * DAP_CYCLE_S
+        if abs(dap_frames - round(dap_frames)) > 1e-9 or round(dap_frames) < 1:
+            raise ScenarioError(f"run.base_rate_hz: with the LGC the frame rate must be a whole multiple of the "
+                                f"DAP's 10 Hz (got {scn.run.base_rate_hz:g} Hz: the DAP would run off its 0.1-s cycle)")
         lgc_p, lgc_s, radar_p, crew_p = _lgc_build(scn, rotation, mp, r, vel, g, refsmmat, imu0,
                                                    csm_r if scn.csm is not None else None, csm_v)
         params = replace(params, lgc=lgc_p, landing_radar=radar_p, crew=crew_p)
