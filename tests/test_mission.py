@@ -269,3 +269,33 @@ def test_visual_csm_model_shows_the_csm_attitude_state(mode):
         assert np.allclose(g_vis, g_csm, atol=1e-12)
         if t == 0.0 or mode == "inertial":
             assert np.allclose(g_csm, want0, atol=1e-12)
+
+
+def test_a_missions_snapshot_is_headed_by_its_records_time_and_a_resume_counts_its_own_frames(tmp_path):
+    """A snapshot after the time skip (6 s flown) is the record of 6 s + the skip from the epoch:
+    its header, its file name and the resumed run's ``resumed_at_s`` say that time (they said 6);
+    the resumed run's real-time factor counts the frames it flew itself (2 s), not the time
+    before its snapshot."""
+    import copy
+
+    from lemsim import api
+    from lemsim.sim import snapshot as snapshot_mod
+    from lemsim.sim.provenance import to_toml
+
+    d = copy.deepcopy(SKIP_SCENARIO)
+    d["run"]["duration_s"] = 8.0
+    path = tmp_path / "skip-test.toml"
+    path.write_text(to_toml(d))
+    res = api.run_scenario(path, out_dir=tmp_path / "runs", write_report=False, snapshot_at=(6.0,),
+                           handle_signals=False)
+    t = np.asarray(res.telemetry["time_s"])
+    assert t[-1] > 10_000.0                                   # the skip happened before 6 s of flight
+    snaps = list((res.out_dir / "snapshots").glob("*.lemsnap"))
+    assert len(snaps) == 1
+    header, _, arrays = snapshot_mod.read(snaps[0])
+    t6 = float(t[6])                                          # the 7th record: 6 s flown
+    assert header["time_s"] == pytest.approx(t6) and snaps[0].name == f"t{t6:g}.lemsnap"
+    again = api.run_scenario(path, out_dir=tmp_path / "runs", write_report=False, resume=snaps[0],
+                             handle_signals=False)
+    assert again.summary["resumed_at_s"] == pytest.approx(t6)
+    assert again.summary["real_time_factor"] * again.summary["wall_time_s"] == pytest.approx(2.0)

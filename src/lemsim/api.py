@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from lemsim.analysis import report
 from lemsim.analysis.summary import summarize
 from lemsim.sim import scenario as scenario_mod
@@ -135,7 +137,10 @@ def run_scenario(name_or_path: str | Path = "descent", out_dir: str | Path | Non
             meta["lemsim.resumed_from"] = str(resume)
         sink = ParquetRecorder(staging / "telemetry.parquet", metadata=meta)
         if snapshot_at:
-            def on_snapshot(state, record, records_written, t):
+            def on_snapshot(state, record, records_written, t_flown):
+                # named and headed by the record's time from the epoch (a mission's skipped surface
+                # stay in it); snapshot_at counts flown time
+                t = float(np.asarray(record["time_s"]))
                 snapshot_mod.save(staging / "snapshots" / f"t{t:g}.lemsnap", scn.name, resolved, built.params,
                                   state, record, records_written, t)
     t0 = time.perf_counter()
@@ -177,7 +182,8 @@ def run_scenario(name_or_path: str | Path = "descent", out_dir: str | Path | Non
         if reason == "interrupted" and getattr(stop, "signum", None) is not None:
             summary["interrupted_by"] = signal.Signals(stop.signum).name
         summary["wall_time_s"] = wall
-        flown = summary["end_time_s"] - summary.get("time_skipped_s", 0.0)    # a mission's skipped stay not flown
+        # the frames this process flew (a resumed run's from its snapshot; a mission's skipped stay none)
+        flown = (int(np.asarray(state.frame)) - int(np.asarray(built.state.frame))) * float(built.params.dt_s)
         summary["real_time_factor"] = flown / wall if wall > 0 else None
         if aligned is not None:
             summary.update(aligned.summary)

@@ -54,7 +54,9 @@ def run(scenario: str = typer.Argument(None, help="Built-in scenario name or a T
         no_report: bool = typer.Option(False, "--no-report", help="Skip the figures and HTML page."),
         snapshot_at: list[float] = typer.Option(
             None, "--snapshot-at", help="Write OUT/<scenario>/snapshots/t<SECONDS>.lemsnap at this time "
-                                        "(s from the epoch; repeat for several)."),
+                                        "(s from the epoch, on a record; repeat for several). In a mission "
+                                        "the surface stay skipped is not counted; the file is named by the "
+                                        "record's time."),
         resume: Path = typer.Option(None, "--resume", help="Continue the run saved in this snapshot file "
                                                            "(into OUT/<scenario>-from-t<SECONDS>/).")):
     """Run a scenario closed-loop and write telemetry, summary, resolved scenario and report."""
