@@ -319,6 +319,7 @@ def test_surface_alignment_brings_the_platform_to_the_ascent_refsmmat(tmp_path):
     data["csm"] = {"site_pass": {"altitude_nmi": 60.0, "azimuth_deg": -90.0, "time_over_site_s": 2_200.0}}
     data["lgc"] = {"enabled": True, "program": "ascent", "ascent_ignition_time_s": 1_900.0,
                    "ascent_mode": "intercept", "ascent_launch_window": True, "landing_radar": False}
+    data["world"] = dict(data.get("world", {}), gravity="spherical")    # program 3 with the CSM's conic
     f = tmp_path / "align-ascent.toml"
     f.write_text(to_toml(data))
     res = run_scenario(f, out_dir=tmp_path / "runs", write_report=False)

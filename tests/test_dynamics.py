@@ -259,3 +259,21 @@ def test_a_step_with_the_cg_and_inertia_held_stays_within_the_held_torques_bound
     dr = float(jnp.linalg.norm(a.position_m - b.position_m))
     assert dr <= accel * tau * t_burn ** 4 / (24.0 * i_min), (dr, accel * tau * t_burn ** 4 / (24.0 * i_min))
     assert float(a.dps_propellant_kg) == pytest.approx(float(b.dps_propellant_kg), rel=1e-13)
+
+
+def test_the_dps_gimbal_angles_are_right_hand_rotations_of_the_thrust_axis():
+    """δ_y about body Y turns +X toward −Z, δ_z about Z toward +Y (the docstring had both signs
+    reversed): the direction is R_z(δ_z) R_y(δ_y) x̂, written out in numpy."""
+    from lemsim.vehicle.propulsion import dps_thrust_direction
+
+    def r_y(a):
+        return np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+
+    def r_z(a):
+        return np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+
+    for dy, dz in ((0.1, 0.0), (0.0, 0.1), (0.07, -0.05)):
+        want = r_z(dz) @ r_y(dy) @ np.array([1.0, 0.0, 0.0])
+        np.testing.assert_allclose(np.asarray(dps_thrust_direction(np.array([dy, dz]))), want, atol=1e-15)
+    assert float(dps_thrust_direction(np.array([0.1, 0.0]))[2]) < 0.0
+    assert float(dps_thrust_direction(np.array([0.0, 0.1]))[1]) > 0.0

@@ -524,3 +524,11 @@ def test_the_cli_refuses_snapshots_off_a_record_or_of_an_alignment_and_unreadabl
         r = CliRunner().invoke(app, args)
         assert r.exit_code == 2 and "not a readable lemsim Parquet file" in r.output, (args, r.output)
         assert "Traceback" not in r.output
+
+
+def test_a_rendezvous_under_the_lems_j2_and_c22_against_the_csms_conic_is_refused():
+    """The CSM flies a two-body conic: with J2 and C22 on the LEM alone the two part by ≈ 7.5 km
+    along track per orbit (vehicle/csm.py), which program 3 would fly against."""
+    d = copy.deepcopy(BUILTIN["rendezvous"])
+    d["world"] = dict(d.get("world", {}), gravity="j2c22")
+    assert 'world.gravity: a rendezvous needs gravity = "spherical"' in _refused(d)

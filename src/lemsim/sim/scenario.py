@@ -1007,6 +1007,10 @@ def _lgc_params(scn, rotation, mp, r, vel, csm_r=None, csm_v=None):
     rdv_use = sec.program == "rendezvous" or (sec.ascent_mode == "intercept"
                                               and (sec.program == "ascent" or scn.mission is not None))
     if csm_r is not None and sec.rendezvous_program and rdv_use:     # program 3 (lgc/rendezvous.py)
+        if scn.world.gravity != "spherical":
+            raise ScenarioError('world.gravity: a rendezvous needs gravity = "spherical": the CSM flies a two-body '
+                                "conic (vehicle/csm.py), and with J2 and C22 on the LEM alone the two part by "
+                                "≈ 7.5 km along track per orbit from the same state")
         from lemsim.lgc import rendezvous as rdv
         rp = replace(rdv.RendezvousParams.default(),
                      intercept_time_s=f(np.inf if sec.intercept_time_s is None else sec.intercept_time_s),

@@ -9,9 +9,11 @@ The LEM's truth flies the Moon's degree-2 field (:mod:`lemsim.world.gravity`); t
 not, by choice: here the CSM is a line of sight and a range (AOT sightings, telemetry),
 propagated in closed form from its epoch (exact, drift-free, cheap). The choice is not small
 for rendezvous: J2 regresses a 60 nmi near-equatorial orbit's node by ≈ 1.2° a day, and from
-the same initial state the mean motion differs from Kepler's by ≈ 1.5 J2 (R/r)² ≈ 3e-4, i.e.
-≈ 3 km along track per orbit. The rendezvous work should integrate the CSM under the same field
-as the LEM (or start both from mean elements) before the two are compared.
+the same initial state an orbit under the field parts from the conic by 6.3 km (J2 alone),
+8.3 km (J2 and C22 fixed) and 7.5 km (C22 turning with the Moon) after one 7,136-s orbit at 60 nmi
+(measured: RK4 of ``world.gravity.gravity_m`` against :func:`csm_state_at`, session 23). So a
+scenario with program 3 (the LGC's rendezvous) is refused unless its gravity is spherical
+(``sim/scenario.py``); integrating the CSM under the LEM's field would lift that.
 
 No accumulation drift: :class:`CsmState` keeps the osculating state at a reference epoch and
 the time elapsed since it; each :func:`csm_update` propagates *from the epoch* (not from the

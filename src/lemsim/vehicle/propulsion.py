@@ -181,8 +181,8 @@ def dps_gimbal_response(p: PropulsionParams, gimbal, command, dt):
 def dps_thrust_direction(gimbal):
     """Unit thrust direction in body axes for gimbal angles (δ_y about Y, δ_z about Z).
 
-    δ_y > 0 tips the thrust toward +Z (pitch trim), δ_z > 0 tips it toward −Y (roll trim) —
-    right-hand rotations of the +X thrust axis.
+    δ_y > 0 tips the thrust toward −Z (pitch trim), δ_z > 0 toward +Y (roll trim) — right-hand
+    rotations of the +X thrust axis about body Y and Z.
     """
     dy, dz = gimbal[0], gimbal[1]
     return jnp.stack([jnp.cos(dy) * jnp.cos(dz), jnp.cos(dy) * jnp.sin(dz), -jnp.sin(dy)])
