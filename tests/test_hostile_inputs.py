@@ -532,3 +532,28 @@ def test_a_rendezvous_under_the_lems_j2_and_c22_against_the_csms_conic_is_refuse
     d = copy.deepcopy(BUILTIN["rendezvous"])
     d["world"] = dict(d.get("world", {}), gravity="j2c22")
     assert 'world.gravity: a rendezvous needs gravity = "spherical"' in _refused(d)
+
+
+def test_a_snapshot_the_run_never_reached_is_said_in_the_summary_and_on_the_console(tmp_path):
+    """A run whose DPS runs dry at ≈ 1.4 s never reaches a snapshot at 6 s: it used to exit 0 with
+    no snapshot and no word of it; a run that reaches both of its snapshots leaves no note."""
+    d = _coast()
+    d["run"] = dict(d["run"], duration_s=10.0)
+    path = tmp_path / "short.toml"
+    path.write_text(to_toml(d))
+    r = CliRunner().invoke(app, ["run", str(path), "--snapshot-at", "4", "--snapshot-at", "10",
+                                 "--out", str(tmp_path / "runs"), "--no-report"])
+    assert r.exit_code == 0, r.output
+    import json
+
+    summary = json.loads((tmp_path / "runs" / d["name"] / "summary.json").read_text())
+    assert "snapshots_not_taken_s" not in summary                            # both reached
+    d["burns"] = [{"engine": "DPS", "start_s": 0.0, "duration_s": 600.0, "throttle": 1.0}]
+    d["vehicle"] = dict(d.get("vehicle", {}), dps_propellant_kg=20.0)        # dry after ≈ 1.4 s
+    path.write_text(to_toml(d))
+    r = CliRunner().invoke(app, ["run", str(path), "--snapshot-at", "6", "--out", str(tmp_path / "runs"),
+                                 "--no-report"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads((tmp_path / "runs" / d["name"] / "summary.json").read_text())
+    assert summary["end_reason"] == "DPS propellant out" and summary["snapshots_not_taken_s"] == [6.0]
+    assert "no snapshot at 6 s" in r.output

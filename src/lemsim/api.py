@@ -129,6 +129,7 @@ def run_scenario(name_or_path: str | Path = "descent", out_dir: str | Path | Non
         raise
     sink = None
     on_snapshot = None
+    taken: list[float] = []                      # the snapshot_at times written (flown time)
     resolved = scenario_toml(scn)
     if staging is not None:
         (staging / "scenario.toml").write_text(resolved)
@@ -143,6 +144,7 @@ def run_scenario(name_or_path: str | Path = "descent", out_dir: str | Path | Non
                 t = float(np.asarray(record["time_s"]))
                 snapshot_mod.save(staging / "snapshots" / f"t{t:g}.lemsnap", scn.name, resolved, built.params,
                                   state, record, records_written, t)
+                taken.append(t_flown)
     t0 = time.perf_counter()
     aligned = None
     error: NonFiniteError | None = None
@@ -179,6 +181,10 @@ def run_scenario(name_or_path: str | Path = "descent", out_dir: str | Path | Non
             summary["resumed_at_s"] = snap.header["time_s"]
         if error is not None:
             summary["non_finite"] = str(error)
+        missed = [t for t in snapshot_at if staging is not None
+                  and not any(abs(t - k) <= 1e-6 * max(1.0, t) for k in taken)]
+        if missed:                                # the run ended before them
+            summary["snapshots_not_taken_s"] = sorted(missed)
         if reason == "interrupted" and getattr(stop, "signum", None) is not None:
             summary["interrupted_by"] = signal.Signals(stop.signum).name
         summary["wall_time_s"] = wall

@@ -137,6 +137,9 @@ def run(scenario: str = typer.Argument(None, help="Built-in scenario name or a T
         code = 128 + signal.Signals[result.summary.get("interrupted_by", "SIGINT")].value
         console.print(f"[yellow]run interrupted at t = {end:,.1f} s; the outputs hold what was "
                       "simulated[/yellow]")
+    if result.summary.get("snapshots_not_taken_s"):
+        console.print("[yellow]no snapshot at " + ", ".join(f"{t:g}" for t in result.summary["snapshots_not_taken_s"])
+                      + f" s: the run ended at {end:,.1f} s[/yellow]")
     console.print(f"outputs in {result.out_dir}/:")
     for f in result.files:
         console.print(f"  {f.name}", soft_wrap=True, highlight=False)

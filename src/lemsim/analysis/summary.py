@@ -211,9 +211,10 @@ def ascent_figures(p: SimParams, s: SimState, tel: dict, settle_s: float = CUTOF
         "cutoff_radial_speed_mps": vr,
         "insertion_apoapsis_altitude_m": sma * (1.0 + e) - radius,
         "insertion_periapsis_altitude_m": sma * (1.0 - e) - radius,
-        "burn_delta_v_mps": float(tel["true.delta_v_mps"][k] - tel["true.delta_v_mps"][before_ignition]),
         "aps_propellant_left_kg": float(tel["aps.propellant_kg"][k]),
     })
+    if t[0] <= t_ign + 1e-9:        # a run resumed after the ignition has no record before it
+        out["burn_delta_v_mps"] = float(tel["true.delta_v_mps"][k] - tel["true.delta_v_mps"][before_ignition])
     t_i = float(a.planned_intercept_s)               # T_I in force (the window's or the pad load)
     if float(p.lgc.ascent.mode) > 0.5 and math.isfinite(t_i):
         r_ti, _ = kepler_universal(r, v, t_i - float(t[k]), mu)
