@@ -22,11 +22,10 @@ pytest.importorskip("httpx")
 from fastapi.testclient import TestClient  # noqa: E402
 
 from lemsim.sim import scenario as scenario_mod  # noqa: E402
-from lemsim.sim.events import CREW_INPUTS  # noqa: E402
 from lemsim.sim.provenance import run_metadata  # noqa: E402
 from lemsim.sim.recorder import read, read_metadata  # noqa: E402
 from lemsim.sim.run import RunConfig, run  # noqa: E402
-from lemsim.station.engine import CommandError, Engine, replay, timeline_scenario  # noqa: E402
+from lemsim.station.engine import CommandError, Engine, crew_slots, replay, timeline_scenario  # noqa: E402
 from lemsim.station.server import create_app, serve  # noqa: E402
 
 SCENARIO = "rendezvous-view"
@@ -224,7 +223,7 @@ def test_recorded_parquet_equals_a_batch_run_of_the_same_frames(client, engine):
     # the run folder's scenario.toml (the scenario with the station's crew slots) flown as
     # `lemsim run` flies it, and the built-in scenario itself: the same frames, bit for bit
     resolved = scenario_mod.load(first["recording"] + "/scenario.toml")
-    assert len(resolved.crew.timeline) == len(CREW_INPUTS) and resolved.name == SCENARIO
+    assert len(resolved.crew.timeline) == len(crew_slots(resolved)) and resolved.name == SCENARIO
     for scn in (resolved, scenario_mod.load(SCENARIO)):
         built = scenario_mod.build(scn)
         cfg = RunConfig(built.config.frames_per_record, built.config.records_per_chunk,
@@ -302,7 +301,7 @@ def test_crew_inputs_are_recorded_and_replay_exactly(client, engine):
     again = replay(folder)
     assert _differ(tel, again) == []
     scn = timeline_scenario(folder)
-    rows = len(scn.crew.timeline) - len(CREW_INPUTS)
+    rows = len(scn.crew.timeline) - len(crew_slots(scn))
     assert rows == sum(len(c) for c in crew)
     batch = _batch(scn, tel["time_s"][-1])
     assert _differ(tel, batch, skip=("sim.events_fired",)) == []

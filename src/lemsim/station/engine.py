@@ -103,20 +103,23 @@ NEVER_S = 30 * 86400.0
 CREW_SLOTS = tuple(events_mod.CREW_INPUTS)
 
 
+def crew_slots(scn) -> tuple:
+    """The crew inputs the station drives in ``scn``: every one of :data:`CREW_SLOTS`, but the LGC's
+    (``events.LGC_CREW_INPUTS``, refused without it) where it does not run."""
+    lgc_runs = scn.lgc is not None and scn.lgc.enabled
+    return tuple(k for k in CREW_SLOTS if lgc_runs or k not in events_mod.LGC_CREW_INPUTS)
+
+
 def with_crew_slots(scn):
     """The scenario with the crew-input slots the station drives: an inert ``[crew.timeline]``
-    row (at :data:`NEVER_S`, the input's default) for each of :data:`CREW_SLOTS` (the LGC's inputs
-    only where it runs), so the event table carries the slot and the station sets its value
-    between chunks. The resolved scenario
+    row (at :data:`NEVER_S`, the input's default) for each of :func:`crew_slots`, so the event
+    table carries the slot and the station sets its value between chunks. The resolved scenario
     (``scenario.toml`` of a station run) keeps the rows: ``lemsim run`` of it builds the same
     tree and flies the same frames."""
     data = scn.model_dump(mode="json", exclude_none=True)
     rows = data.setdefault("crew", {}).setdefault("timeline", [])
     have = {(r["input"], r["t_s"]) for r in rows}
-    lgc_runs = scn.lgc is not None and scn.lgc.enabled
-    for k in CREW_SLOTS:
-        if k in events_mod.LGC_CREW_INPUTS and not lgc_runs:
-            continue                          # the LGC's inputs: refused without it (cmd_crew)
+    for k in crew_slots(scn):
         if (k, NEVER_S) not in have:
             rows.append({"t_s": NEVER_S, "input": k, "value": events_mod.CREW_INPUTS[k][1]})
     return scenario_mod.parse(data, source=f"{scn.name} (station)")
