@@ -557,3 +557,13 @@ def test_a_snapshot_the_run_never_reached_is_said_in_the_summary_and_on_the_cons
     summary = json.loads((tmp_path / "runs" / d["name"] / "summary.json").read_text())
     assert summary["end_reason"] == "DPS propellant out" and summary["snapshots_not_taken_s"] == [6.0]
     assert "no snapshot at 6 s" in r.output
+
+
+def test_a_dispersion_about_a_nominal_that_is_not_finite_needs_its_centre():
+    """``sequencer.staging_s`` is ∞ (no staging): a uniform ± half_width about it drew NaN for
+    every run without a word; low and high (absolute) are fine."""
+    d = _descent()
+    d["dispersions"] = {"params": {"sequencer.staging_s": {"dist": "uniform", "half_width": 5.0}}}
+    assert "dispersions.params.sequencer.staging_s.mean: the nominal value inf is not finite" in _refused(d)
+    d["dispersions"] = {"params": {"sequencer.staging_s": {"dist": "uniform", "low": 100.0, "high": 200.0}}}
+    scenario.build(scenario.parse(d, "test"))

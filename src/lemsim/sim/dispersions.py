@@ -240,6 +240,12 @@ def check(section: DispersionsSection | None, params, state) -> tuple[Entry, ...
                 raise _error(f"{field}.mean", "a uniform on [low, high] takes no mean")
             if dist.dist == "truncated_normal":
                 _check_window(field, dist, value, element)
+            centred = dist.dist == "normal" or (dist.dist in ("uniform", "truncated_normal")
+                                                and dist.low is None and dist.high is None)
+            nominal = value if element is None else value[element]
+            if centred and dist.mean is None and not np.all(np.isfinite(nominal)):
+                raise _error(f"{field}.mean", f"the nominal value {np.asarray(nominal).tolist()} is not finite: "
+                                              "give the centre (mean), or low and high")
             # one draw per value: a leaf and one of its elements, or an element twice, would draw
             # the second about the first and write one runs.parquet column twice
             for e in out:
