@@ -407,3 +407,14 @@ def test_every_test_docs_equations_md_cites_exists():
                if not (ROOT / "tests" / f).exists()
                or not re.search(rf"^def {t}\b", (ROOT / "tests" / f).read_text(), re.M)]
     assert not missing, missing
+
+
+def test_a_non_finite_radar_reading_is_blamed_on_the_radar_not_on_the_lgc_that_reads_it():
+    """The sampling stage reads the landing and rendezvous radars before the LGC's cycle uses
+    them, so a NaN born in a radar reaches the LGC's channels in the same frame: the radar is
+    named first (STEP_ORDER had no ``rr`` and put ``lr`` after ``lgc``)."""
+    from lemsim.sim.run import NonFiniteError
+
+    err = NonFiniteError(7, 0.35, ["lgc.altitude_m", "rdv.stage", "rr.range_m"])
+    assert err.subsystems == ["rr", "lgc", "rdv"]
+    assert NonFiniteError(7, 0.35, ["lgc.altitude_m", "lr.slant_range_m"]).subsystems[0] == "lr"

@@ -40,8 +40,8 @@ from lemsim.sim.telemetry import channel_map
 #: (sequencer, LGC with landing radar and DAP), actuators, true motion, IMU/PSA/CDU, CSM. A NaN
 #: born in one subsystem reaches the later ones in the same frame; the first bad group in this
 #: order is where it was born.
-STEP_ORDER = ("seq", "lgc", "lr", "dap", "dps", "aps", "rcs", "true", "imu", "cdu", "pipa", "psa",
-              "csm", "sim")
+STEP_ORDER = ("seq", "mission", "lr", "rr", "lgc", "rdv", "dap", "dps", "aps", "rcs", "true", "imu", "cdu",
+              "pipa", "psa", "csm", "vis", "sim")   # the radars are read before the LGC's cycle uses them
 
 
 class NonFiniteError(RuntimeError):
