@@ -565,5 +565,8 @@ def test_a_dispersion_about_a_nominal_that_is_not_finite_needs_its_centre():
     d = _descent()
     d["dispersions"] = {"params": {"sequencer.staging_s": {"dist": "uniform", "half_width": 5.0}}}
     assert "dispersions.params.sequencer.staging_s.mean: the nominal value inf is not finite" in _refused(d)
+    d["dispersions"] = {"params": {"sequencer.staging_s": {"dist": "truncated_normal", "sigma": 5.0,
+                                                           "low": 100.0, "high": 200.0}}}   # centred on ∞ too
+    assert "dispersions.params.sequencer.staging_s.mean: the nominal value inf is not finite" in _refused(d)
     d["dispersions"] = {"params": {"sequencer.staging_s": {"dist": "uniform", "low": 100.0, "high": 200.0}}}
     scenario.build(scenario.parse(d, "test"))

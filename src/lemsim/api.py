@@ -181,8 +181,8 @@ def run_scenario(name_or_path: str | Path = "descent", out_dir: str | Path | Non
             summary["resumed_at_s"] = snap.header["time_s"]
         if error is not None:
             summary["non_finite"] = str(error)
-        missed = [t for t in snapshot_at if staging is not None
-                  and not any(abs(t - k) <= 1e-6 * max(1.0, t) for k in taken)]
+        missed = [] if on_snapshot is None else \
+            [t for t in snapshot_at if not any(abs(t - k) <= 1e-6 * max(1.0, t) for k in taken)]
         if missed:                                # the run ended before them
             summary["snapshots_not_taken_s"] = sorted(missed)
         if reason == "interrupted" and getattr(stop, "signum", None) is not None:

@@ -119,7 +119,8 @@ def run(scenario: str = typer.Argument(None, help="Built-in scenario name or a T
     try:
         result = run_scenario(scenario or "descent", out_dir=out, write_report=not no_report, progress=progress,
                               snapshot_at=snapshot_at, resume=resume)
-    except (scenario_mod.ScenarioError, OutputError, AlignmentRefused, StarNotVisible, snapshot_mod.SnapshotError) as exc:
+    except (scenario_mod.ScenarioError, OutputError, AlignmentRefused, StarNotVisible,
+            snapshot_mod.SnapshotError) as exc:
         bar.stop()
         _refuse(str(exc))
     except NonFiniteError as exc:

@@ -33,6 +33,11 @@ def replace(obj: T, **changes: Any) -> T:
     return dataclasses.replace(obj, **changes)
 
 
+class NotAValue(KeyError):
+    """A path that names a group of parameters, a part the object does not have, or structure:
+    nothing ``replace_path`` can set."""
+
+
 def replace_path(obj: T, path: str, value: Any) -> T:
     """``obj`` with the array leaf at the dotted ``path`` replaced (``"gyro.fixed_drift_meru"``).
 
@@ -52,15 +57,15 @@ def replace_path(obj: T, path: str, value: Any) -> T:
     old = getattr(obj, head)
     if rest:
         if old is None:
-            raise KeyError(f"path {path!r}: {head!r} is not part of this scenario")
+            raise NotAValue(f"path {path!r}: {head!r} is not part of this scenario")
         return dataclasses.replace(obj, **{head: replace_path(old, rest, value)})
     if old is None:
-        raise KeyError(f"{head!r} is not part of this scenario (path {path!r})")
+        raise NotAValue(f"{head!r} is not part of this scenario (path {path!r})")
     if dataclasses.is_dataclass(old):
-        raise KeyError(f"{head!r} is a group of parameters, not a value (path {path!r}); its fields: "
-                       f"{sorted(f.name for f in dataclasses.fields(old))}")
+        raise NotAValue(f"{head!r} is a group of parameters, not a value (path {path!r}); its fields: "
+                        f"{sorted(f.name for f in dataclasses.fields(old))}")
     if next(f for f in dataclasses.fields(obj) if f.name == head).metadata.get("static", False):
-        raise KeyError(f"{head!r} is structure, not a value (path {path!r})")
+        raise NotAValue(f"{head!r} is structure, not a value (path {path!r})")
     new = jnp.asarray(value, jnp.float64)
     if jnp.shape(new) != jnp.shape(old):
         raise ValueError(f"{path}: expected shape {jnp.shape(old)}, got {jnp.shape(new)}")

@@ -25,7 +25,8 @@ MICRO_G = 1.0e-6 * G0           # m/s^2 per micro-g
 #: as the telemetry registry writes units. Summary fields, parameter paths and channels share it.
 NAME_SUFFIX_UNITS = (
     ("_vrms_per_radps", "V rms s/rad"), ("_mps2_per_degf", "m/s^2/degF"), ("_per_mps2", "s^2/m"),
-    ("_m_per_rad", "m/rad"), ("_per_rad", "1/rad"), ("_per_km2", "1/km^2"), ("_degf_per_s", "degF/s"), ("_per_s2", "1/s^2"), ("_per_s", "1/s"), ("_mps_per_rts", "m/s/sqrt(s)"),
+    ("_m_per_rad", "m/rad"), ("_per_rad", "1/rad"), ("_per_km2", "1/km^2"), ("_degf_per_s", "degF/s"),
+    ("_per_s2", "1/s^2"), ("_per_s", "1/s"), ("_mps_per_rts", "m/s/sqrt(s)"),
     ("_rad_per_rts", "rad/sqrt(s)"), ("_meru_per_g2", "meru/g^2"), ("_meru_per_g", "meru/g"),
     ("_meru_per_degf", "meru/degF"), ("_m3ps2", "m^3/s^2"), ("_mps2", "m/s^2"), ("_mps", "m/s"),
     ("_radps2", "rad/s^2"), ("_radps", "rad/s"), ("_degps", "deg/s"), ("_rad", "rad"), ("_deg", "deg"),

@@ -89,8 +89,8 @@ class Wrt:
 
 
 def parse_wrt(spec: str, params, state) -> list[Wrt]:
-    """``"propulsion.dps_exhaust_velocity_mps,state.lem.velocity_mps[2]"`` into variables (a vector leaf without
-    an element: one variable per element). Paths as ``lemsim.pytree.replace_path`` spells them;
+    """``"propulsion.dps_exhaust_velocity_mps,state.lem.velocity_mps[2]"`` into variables (a
+    vector leaf without an element: one variable per element). Paths as ``lemsim.pytree.replace_path`` spells them;
     ``state.`` selects an initial-state leaf. Unknown paths: ``ScenarioError`` with near names."""
     import difflib
 

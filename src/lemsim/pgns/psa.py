@@ -36,8 +36,9 @@ destination figure II-4-1 is lost in the OCR):
 
 * B322 supplies the six PSA amplifiers (gimbal servo and coarse-align) with B320 and B321: without
   it neither the coarse-align slew nor the fine align (the servo amplifiers follow the torqued
-  gyros: "the gimbal servo amplifiers are used for IMU fine alignment", L.3330) runs, and the θ3(t)… disturbance of L-13 ("servo or coarse-align
-  amplifiers lost") acts, its gate becoming 1 − B320 B321 B322;
+  gyros: "the gimbal servo amplifiers are used for IMU fine alignment", L.3330) runs, and the
+  θ3(t)… disturbance of L-13 ("servo or coarse-align amplifiers lost") acts, its gate becoming
+  1 − B320 B321 B322;
 * B324 keeps the IMU temperature controller (heaters) powered: the return toward nominal
   temperature (``TemperatureParams.recovery_rate_per_s``) needs B324 as well as B321.
 

@@ -1,8 +1,8 @@
 """Dispersions: the ``[dispersions]`` scenario section and the per-run draws of a Monte Carlo.
 
 A dispersion gives a parameter (a ``SimParams`` leaf, as ``lemsim.pytree.replace_path`` spells
-it from the root, e.g. ``"propulsion.dps_exhaust_velocity_mps"``, ``"imu.gyro.fixed_drift_meru"``, an element
-``"imu.accel.bias_mps2[2]"``) or an initial-state leaf (a ``SimState`` leaf, e.g.
+it from the root, e.g. ``"propulsion.dps_exhaust_velocity_mps"``, ``"imu.gyro.fixed_drift_meru"``,
+an element ``"imu.accel.bias_mps2[2]"``) or an initial-state leaf (a ``SimState`` leaf, e.g.
 ``"lem.omega_body_radps"``) a distribution::
 
     [dispersions]
@@ -238,14 +238,16 @@ def check(section: DispersionsSection | None, params, state) -> tuple[Entry, ...
                     raise _error(f"{field}.{name}", f"has {np.size(v)} values; the leaf {leaf} has shape {drawn}")
             if dist.dist == "uniform" and dist.half_width is None and dist.mean is not None:
                 raise _error(f"{field}.mean", "a uniform on [low, high] takes no mean")
-            if dist.dist == "truncated_normal":
-                _check_window(field, dist, value, element)
-            centred = dist.dist == "normal" or (dist.dist in ("uniform", "truncated_normal")
-                                                and dist.low is None and dist.high is None)
+            # a normal, a truncated normal (whatever its window) and a uniform ± half_width draw
+            # about the nominal unless a mean is given
+            centred = dist.dist in ("normal", "truncated_normal") or dist.half_width is not None
             nominal = value if element is None else value[element]
             if centred and dist.mean is None and not np.all(np.isfinite(nominal)):
                 raise _error(f"{field}.mean", f"the nominal value {np.asarray(nominal).tolist()} is not finite: "
-                                              "give the centre (mean), or low and high")
+                                              "give the centre (mean)" + ("" if dist.dist != "uniform"
+                                                                          else ", or low and high"))
+            if dist.dist == "truncated_normal":
+                _check_window(field, dist, value, element)
             # one draw per value: a leaf and one of its elements, or an element twice, would draw
             # the second about the first and write one runs.parquet column twice
             for e in out:

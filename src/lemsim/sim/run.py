@@ -37,11 +37,12 @@ from lemsim.sim.telemetry import channel_map
 
 
 #: Telemetry groups in the order ``sim.step.step`` computes them within a frame: commands
-#: (sequencer, LGC with landing radar and DAP), actuators, true motion, IMU/PSA/CDU, CSM. A NaN
-#: born in one subsystem reaches the later ones in the same frame; the first bad group in this
-#: order is where it was born.
+#: (sequencer, a mission's skip, the radars read at the sampling stage, the LGC with program 3
+#: and the DAP), actuators, true motion, IMU/PSA/CDU, CSM, the visual drives. A NaN born in one
+#: subsystem reaches the later ones in the same frame; the first bad group in this order is
+#: where it was born.
 STEP_ORDER = ("seq", "mission", "lr", "rr", "lgc", "rdv", "dap", "dps", "aps", "rcs", "true", "imu", "cdu",
-              "pipa", "psa", "csm", "vis", "sim")   # the radars are read before the LGC's cycle uses them
+              "pipa", "psa", "csm", "vis", "sim")
 
 
 class NonFiniteError(RuntimeError):

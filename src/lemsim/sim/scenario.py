@@ -37,7 +37,7 @@ from lemsim.sim.crew import CrewParams, crew_initial
 from lemsim.sim.sensors import sensor_initial
 from lemsim.lgc.conics import state_from_apsides
 from lemsim.pgns.imu import ImuCommands, ImuDrive, ImuParams, euler_dcm, imu_initial_state, imu_update
-from lemsim.pytree import leaf_paths, replace, replace_path, strong_types
+from lemsim.pytree import NotAValue, leaf_paths, replace, replace_path, strong_types
 from lemsim.sim import sequencer as seq
 from lemsim.sim.dispersions import DispersionsSection, check as check_dispersions
 from lemsim.sim.run import RunConfig
@@ -139,13 +139,14 @@ class Attitude(_Model):
     pitch_deg: float = Field(0.0, ge=-180.0, le=180.0, description="About LVLH Y, first.")
     yaw_deg: float = Field(0.0, ge=-90.0, le=90.0, description="About the new Z, second.")
     roll_deg: float = Field(0.0, ge=-180.0, le=180.0, description="About the new X (body X), third.")
-    rates_degps: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="Body rates p, q, r (each within ±360 deg/s).")
+    rates_degps: tuple[float, float, float] = Field((0.0, 0.0, 0.0),
+                                                    description="Body rates p, q, r (each within ±360 deg/s).")
 
     @field_validator("rates_degps")
     @classmethod
     def _rates(cls, v):
         if any(abs(x) > 360.0 for x in v):
-            raise ValueError(f"each rate must be within ±360 deg/s")
+            raise ValueError("each rate must be within ±360 deg/s")
         return v
 
 
@@ -1119,28 +1120,32 @@ def lvlh_from_m_np(r, v):
     return np.asarray(_jit(lvlh_from_m)(jnp.asarray(r), jnp.asarray(v)))
 
 
+def did_you_mean(path: str, known: list[str]) -> str:
+    """``"; did you mean 'a' or 'b'?"`` for the known paths nearest ``path`` (a typo in the group:
+    the last name matched anywhere), or ""."""
+    near = difflib.get_close_matches(path, known, n=3, cutoff=0.6)
+    if not near:
+        tail = path.rsplit(".", 1)[-1]
+        near = [k for k in known if k.rsplit(".", 1)[-1] in
+                difflib.get_close_matches(tail, [q.rsplit(".", 1)[-1] for q in known], n=3)][:3]
+    return f"; did you mean {' or '.join(repr(n) for n in near)}?" if near else ""
+
+
 def set_params(obj, params: dict, section: str):
     """``obj`` with each dotted ``path = value`` of a ``params`` table set (``replace_path``);
     an unknown path is refused with the nearest known paths ("did you mean")."""
     for path, value in params.items():
         try:
             obj = replace_path(obj, path, value)
-        except KeyError as exc:
+        except NotAValue as exc:                   # a group, an absent part, structure
+            raise ScenarioError(f"{section}.{path}: {exc.args[0]}") from None
+        except KeyError:
             known = leaf_paths(obj)
-            if any(k.startswith(path + ".") for k in known) or "is not part of this scenario" in str(exc.args[0]) \
-                    or "is structure" in str(exc.args[0]):
-                raise ScenarioError(f"{section}.{path}: {exc.args[0]}") from None   # a group, an absent part
             leaf = next((k for k in known if path.startswith(k + ".")), None)
             if leaf is not None:
                 raise ScenarioError(f"{section}.{path}: {leaf!r} is a parameter value, not a group; "
                                     f"set {section}.{leaf!r} itself") from None
-            near = difflib.get_close_matches(path, known, n=3, cutoff=0.6)
-            if not near:   # a typo in the group: match the last name anywhere
-                tail = path.rsplit(".", 1)[-1]
-                near = [k for k in known if k.rsplit(".", 1)[-1] in
-                        difflib.get_close_matches(tail, [q.rsplit(".", 1)[-1] for q in known], n=3)][:3]
-            hint = f"; did you mean {' or '.join(repr(n) for n in near)}?" if near else ""
-            raise ScenarioError(f"{section}.{path}: no such parameter{hint} "
+            raise ScenarioError(f"{section}.{path}: no such parameter{did_you_mean(path, known)} "
                                 f"(docs/parameters.md lists every path)") from None
         except (ValueError, TypeError) as exc:
             raise ScenarioError(f"{section}.{path}: {exc}") from None

@@ -80,7 +80,8 @@ class EventSpec(_Model):
                             "every frame the condition holds and give them back when it stops.")
     insert: str | None = Field(None, max_length=64, description="Malfunction to insert (lemsim malfunctions).")
     remove: str | None = Field(None, max_length=64, description="Malfunction to remove (back to the scenario's values).")
-    set: dict[str, float] | None = Field(None, description="Parameter paths to set, e.g. {\"imu.psa.b303_800_pps\" = 0.0}.")
+    set: dict[str, float] | None = Field(None, description="Parameter paths to set, e.g. "
+                                                            "{\"imu.psa.b303_800_pps\" = 0.0}.")
     crew: dict[str, float] | None = Field(None, description="Crew inputs to apply, e.g. {rod_clicks = -1}.")
     label: str = Field("", max_length=120, description="A name for the event in the outputs.")
     armed: bool = Field(True, description="false: the event never fires unless a dispersion "
@@ -204,7 +205,8 @@ def build_table(specs: list[EventSpec], timeline: list[TimelineRow], params, abs
         actions: list[tuple[str, str, float, tuple]] = []     # (what, slot, value, (±1, malfunction))
         try:
             if e.insert:
-                actions += [(f"insert {e.insert}", k, v, (1, e.insert)) for k, v in malfunction_leaves(e.insert).items()]
+                actions += [(f"insert {e.insert}", k, v, (1, e.insert))
+                            for k, v in malfunction_leaves(e.insert).items()]
             if e.remove:
                 actions += [(f"remove {e.remove}", k, None, (-1, e.remove)) for k in malfunction_leaves(e.remove)]
         except KeyError as exc:
@@ -218,10 +220,9 @@ def build_table(specs: list[EventSpec], timeline: list[TimelineRow], params, abs
                 hint = ""
                 if isinstance(exc, KeyError) and not ev.is_crew_slot(slot):
                     from lemsim.pytree import leaf_paths
+                    from lemsim.sim.scenario import did_you_mean
 
-                    near = difflib.get_close_matches(ev.parse_slot(slot)[0] if ev._SLOT.match(slot) else slot,
-                                                     leaf_paths(params), n=3, cutoff=0.6)
-                    hint = f"; did you mean {' or '.join(repr(n) for n in near)}?" if near else ""
+                    hint = did_you_mean(slot.split("[")[0], leaf_paths(params))
                 raise ScenarioError(f"{where}: {slot}: {exc.args[0]}{hint}") from None
             mode = ev.CREW_INPUTS[slot[5:]][0] if ev.is_crew_slot(slot) else "set"
             rows.append((f"{base}: {what} {slot}", slot, ch, op, th, at, mode, e.repeat,
